@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""The course kit's two commands, on any machine with Python 3.10+.
+
+    python3 course.py lab     set up .venv from environment.txt, open JupyterLab at the first notebook
+    python3 course.py test    set up the same .venv, then run every test (library, notebooks, grading, browser)
+
+Extra arguments after `test` go to pytest (e.g. `python3 course.py test tests/test_optim.py -x`).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = ROOT / ".venv"
+STAMP = VENV / ".environment-stamp"
+
+
+def venv_python() -> Path:
+    if os.name == "nt":
+        return VENV / "Scripts" / "python.exe"
+    return VENV / "bin" / "python"
+
+
+def _fingerprint() -> str:
+    h = hashlib.sha256()
+    for name in ("environment.txt", "pyproject.toml"):
+        h.update((ROOT / name).read_bytes())
+    h.update(sys.version.encode())
+    return h.hexdigest()
+
+
+def setup() -> Path:
+    """Create .venv and install environment.txt into it (skipped when nothing changed)."""
+    if sys.version_info < (3, 10):
+        sys.exit(f"course.py: Python 3.10 or newer is needed, this is {sys.version.split()[0]}.")
+    py = venv_python()
+    if not py.exists():
+        print(f"course.py: creating the virtual environment {VENV}", flush=True)
+        venv.EnvBuilder(with_pip=True).create(VENV)
+    if STAMP.exists() and STAMP.read_text() == _fingerprint():
+        return py
+    print("course.py: installing environment.txt (a minute or two the first time)", flush=True)
+    quiet = ["-q"] if os.environ.get("CI") else []
+    subprocess.run([str(py), "-m", "pip", "install", *quiet, "--upgrade", "pip"], cwd=ROOT, check=True)
+    subprocess.run([str(py), "-m", "pip", "install", *quiet, "-r", "environment.txt"], cwd=ROOT, check=True)
+    STAMP.write_text(_fingerprint())
+    return py
+
+
+def lab(args: list[str]) -> int:
+    py = setup()
+    cmd = [str(py), "-m", "jupyterlab", "notebooks/00_welcome.ipynb", *args]
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        cmd.append("--allow-root")
+    print("course.py: starting JupyterLab:", " ".join(cmd[2:]), flush=True)
+    return subprocess.call(cmd, cwd=ROOT)
+
+
+def test(args: list[str]) -> int:
+    py = setup()
+    env = dict(os.environ)
+    env.setdefault("MPLBACKEND", "Agg")
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    browser = ROOT / "tests" / "e2e" / "browser.py"
+    if browser.exists():
+        # Installs Debian's chromium where possible; prints a loud reason where not (fatal under CI=true).
+        rc = subprocess.call([str(py), str(browser), "--ensure"], cwd=ROOT, env=env)
+        if rc != 0 and env.get("CI"):
+            return rc
+    return subprocess.call([str(py), "-m", "pytest", *args], cwd=ROOT, env=env)
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] not in ("lab", "test", "setup"):
+        print(__doc__)
+        return 2
+    command, rest = argv[0], argv[1:]
+    if command == "setup":
+        setup()
+        return 0
+    return {"lab": lab, "test": test}[command](rest)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

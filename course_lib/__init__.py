@@ -1,0 +1,53 @@
+"""course_lib: the small shared library of *Estimation for Navigation: from least squares to factor graphs*.
+
+Floors (imports only go down):
+  1 math        lsq, optim, robust
+  2 models      geodesy, gnss, ins, camera
+  2 estimators  kalman, fgo
+  3 scenarios   scenarios (seeded synthetic data), datasets (real formats)
+  side          plots, widgets (matplotlib / ipywidgets), checks (exercise feedback)
+
+`import course_lib` is light: submodules are imported on first use (``course_lib.optim`` ...).
+"""
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+DEFAULT_SEED = 2021
+"""The seed every notebook starts from (the year of the ICRA paper the course ends with)."""
+
+_SUBMODULES = (
+    "lsq", "optim", "robust", "geodesy", "gnss", "ins", "camera", "kalman", "fgo",
+    "scenarios", "datasets", "plots", "widgets", "checks",
+)
+
+
+def __getattr__(name):  # lazy submodules: course_lib.fgo does not import matplotlib
+    if name in _SUBMODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module 'course_lib' has no attribute {name!r}")
+
+
+def notebook_setup(seed: int = DEFAULT_SEED, *, check_environment: bool = True):
+    """Prepare a notebook: plot style, print precision, environment check; return a seeded RNG.
+
+    Every notebook's first code cell calls this::
+
+        import course_lib
+        rng = course_lib.notebook_setup()
+
+    Prints one line: either that the environment matches environment.txt, or which package is
+    missing or of another version and the exact command that fixes it.
+    """
+    import numpy as np
+
+    from . import plots
+    from ._environment import environment_report
+
+    plots.use_course_style()
+    np.set_printoptions(precision=4, suppress=True, linewidth=100)
+    if check_environment:
+        print(environment_report())
+    return np.random.default_rng(seed)

@@ -1,0 +1,83 @@
+"""Matplotlib helpers shared by the notebooks (the only floor, with widgets, that imports matplotlib)."""
+from __future__ import annotations
+
+import matplotlib
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+COLORS = {
+    "truth": "black", "WLS": "tab:orange", "EKF": "tab:blue", "FGO": "tab:green",
+    "GD": "tab:red", "Newton": "tab:purple", "GN": "tab:blue", "LM": "tab:green",
+}
+
+
+def use_course_style() -> None:
+    """The course's plot style: readable, small PNGs (notebooks stay well under 1.5 MB)."""
+    plt.rcParams.update({
+        "figure.figsize": (7.0, 4.0),
+        "figure.dpi": 80,
+        "savefig.dpi": 80,
+        "axes.grid": True,
+        "grid.alpha": 0.3,
+        "axes.spines.top": False,
+        "axes.spines.right": False,
+        "legend.frameon": False,
+        "font.size": 10,
+        "image.cmap": "viridis",
+    })
+
+
+def contour_with_paths(cost, xlim, ylim, paths: dict | None = None, *, levels=30, ax=None,
+                       log_levels: bool = True, n: int = 200):
+    """Contour plot of a 2-D cost e(x) with optimizer paths {label: (k, 2) array} drawn on it."""
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.0, 5.0))
+    xs = np.linspace(*xlim, n)
+    ys = np.linspace(*ylim, n)
+    X, Y = np.meshgrid(xs, ys)
+    Z = np.array([[cost(np.array([x, y])) for x in xs] for y in ys])
+    if log_levels:
+        zmin = max(Z.min(), 1e-12)
+        lv = np.geomspace(zmin * 1.01 + 1e-9, Z.max(), levels)
+        ax.contour(X, Y, Z, levels=lv, cmap="viridis", linewidths=0.8)
+    else:
+        ax.contour(X, Y, Z, levels=levels, cmap="viridis", linewidths=0.8)
+    for label, path in (paths or {}).items():
+        path = np.asarray(path)
+        ax.plot(path[:, 0], path[:, 1], "o-", ms=3, lw=1.5, label=f"{label} ({len(path) - 1} it)",
+                color=COLORS.get(label))
+    if paths:
+        ax.legend(loc="best")
+    ax.set_xlabel("$x_1$")
+    ax.set_ylabel("$x_2$")
+    return ax
+
+
+def cost_history(results: dict, ax=None, logy: bool = True):
+    """Cost e(x_k) against iteration k for several optimizer results {label: OptimResult}."""
+    if ax is None:
+        _, ax = plt.subplots()
+    for label, res in results.items():
+        costs = [h.cost for h in res.history]
+        ax.plot(range(len(costs)), costs, "o-", ms=3, label=label, color=COLORS.get(label))
+    if logy:
+        ax.set_yscale("log")
+    ax.set_xlabel("iteration k")
+    ax.set_ylabel("cost $e(x_k)$")
+    ax.legend()
+    return ax
+
+
+def error_cdf(errors: dict, ax=None, xlabel: str = "horizontal error [m]"):
+    """Empirical CDFs of error series {label: (n,) array} (NaN entries are unavailable epochs)."""
+    if ax is None:
+        _, ax = plt.subplots()
+    for label, e in errors.items():
+        e = np.sort(np.asarray(e, dtype=float)[np.isfinite(e)])
+        ax.step(e, np.arange(1, e.size + 1) / e.size, where="post", label=label, color=COLORS.get(label))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of epochs")
+    ax.set_ylim(0, 1.02)
+    ax.legend(loc="lower right")
+    return ax
