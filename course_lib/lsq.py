@@ -1,0 +1,92 @@
+"""Linear and weighted least squares (floor 1). Derived in notebooks/02_linear_least_squares.ipynb.
+
+The model is z = H x + v with v ~ N(0, Sigma). Weighted least squares minimises
+
+    e(x) = 1/2 (z - H x)^T Sigma^{-1} (z - H x)
+
+whose minimiser solves the normal equations (H^T Sigma^{-1} H) x = H^T Sigma^{-1} z, with the
+covariance of the estimate Sigma_x = (H^T Sigma^{-1} H)^{-1}. Ordinary least squares is Sigma = I.
+
+The solve whitens with the Cholesky factor of Sigma and uses an SVD-based least-squares solve
+(numerically the same minimiser as the normal equations, without squaring the condition number).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import as_array, as_spd, as_vector
+
+
+class RankDeficientError(ValueError):
+    """H (or the whitened H) does not have full column rank: x is not observable."""
+
+
+@dataclass
+class LsqResult:
+    """x: estimate (n,); Sigma_x: its covariance (n, n); residuals: z - H x (m,);
+    cost: e(x) = 1/2 r^T Sigma^{-1} r; dof: m - n."""
+
+    x: np.ndarray
+    Sigma_x: np.ndarray
+    residuals: np.ndarray
+    cost: float
+    dof: int
+
+
+def whiten(Sigma, m: int):
+    """Return W with W^T W = Sigma^{-1} (W = L^{-1}, Sigma = L L^T). Sigma may be (m,) variances."""
+    S = np.asarray(Sigma, dtype=float)
+    if S.ndim == 1:
+        S = as_vector("Sigma (variances)", S, m)
+        if np.any(S <= 0):
+            raise ValueError(f"Sigma (variances) must be positive, got min {S.min():.3g}")
+        return np.diag(1.0 / np.sqrt(S))
+    S = as_spd("Sigma", S, m)
+    L = np.linalg.cholesky(S)
+    return np.linalg.solve(L, np.eye(m))
+
+
+def solve(H, z, Sigma=None, *, rcond: float = 1e-12) -> LsqResult:
+    """Least-squares estimate of x in z = H x + v, v ~ N(0, Sigma).
+
+    H (m, n) design matrix, z (m,) measurements, Sigma (m, m) covariance or (m,) variances of v
+    (None: identity, ordinary least squares). Raises RankDeficientError when H has rank < n
+    (relative singular-value threshold `rcond`), ValueError for bad shapes or NaN.
+    """
+    H = as_array("H", H, ndim=2)
+    m, n = H.shape
+    z = as_vector("z", z, m)
+    if m < n:
+        raise RankDeficientError(f"H has {m} rows for {n} unknowns: at least {n} measurements are needed")
+    if Sigma is None:
+        Hw, zw = H, z
+    else:
+        W = whiten(Sigma, m)
+        Hw, zw = W @ H, W @ z
+    U, s, Vt = np.linalg.svd(Hw, full_matrices=False)
+    if s[0] == 0 or s[-1] <= rcond * s[0]:
+        rank = int(np.sum(s > rcond * s[0])) if s[0] > 0 else 0
+        raise RankDeficientError(
+            f"H is rank deficient (rank {rank} < {n} unknowns; condition number "
+            f"{(s[0] / s[-1]) if s[-1] > 0 else np.inf:.3g}): the unknowns are not all observable")
+    x = Vt.T @ ((U.T @ zw) / s)
+    Sigma_x = (Vt.T / s**2) @ Vt
+    r = z - H @ x
+    rw = zw - Hw @ x
+    return LsqResult(x=x, Sigma_x=Sigma_x, residuals=r, cost=0.5 * float(rw @ rw), dof=m - n)
+
+
+def normal_equations(H, z, Sigma=None):
+    """The normal equations of weighted LS: return (N, b) = (H^T Sigma^{-1} H, H^T Sigma^{-1} z).
+
+    The ten-line form of the lecture, used in notebooks to show that solve() gives the same x.
+    """
+    H = as_array("H", H, ndim=2)
+    z = as_vector("z", z, H.shape[0])
+    if Sigma is None:
+        return H.T @ H, H.T @ z
+    W = whiten(Sigma, H.shape[0])
+    Hw, zw = W @ H, W @ z
+    return Hw.T @ Hw, Hw.T @ zw

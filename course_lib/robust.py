@@ -1,0 +1,198 @@
+"""Robust loss functions rho(u), their derivatives and IRLS weights (floor 1).
+
+Derived in notebooks/07_robust_estimation.ipynb. For a normalised residual u = r / sigma the robust
+cost is sum_i rho(u_i); setting its gradient to zero gives the weighted normal equations with the
+IRLS weight w(u) = psi(u) / u, psi = rho'. Each loss has a width k (in units of sigma).
+
+    name           rho(u)                                   w(u) = psi(u)/u
+    L2             u^2 / 2                                  1
+    L1             |u|                                      1 / |u|        (capped near u = 0)
+    Huber(k)       u^2/2 (|u| <= k);  k|u| - k^2/2          1 ; k / |u|
+    Cauchy(k)      k^2/2 log(1 + (u/k)^2)                   1 / (1 + (u/k)^2)
+    GemanMcClure(k) (u^2/2) / (1 + (u/k)^2)                 1 / (1 + (u/k)^2)^2
+
+(Geman-McClure is written as in GTSAM's noiseModel::mEstimator, so that all losses behave like
+u^2/2 near zero.) rho(u) sums to the cost that robust FGO and IRLS minimise.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import lsq
+from ._validate import as_array, as_vector, positive
+
+L1_EPS = 1e-6
+"""L1's weight 1/|u| is capped at 1/L1_EPS so IRLS stays finite at u = 0."""
+
+
+@dataclass(frozen=True)
+class Loss:
+    """Base class: rho(u), psi(u) = rho'(u), weight(u) = psi(u)/u, vectorized over numpy arrays."""
+
+    k: float = 1.0
+    name = "loss"
+
+    def rho(self, u):
+        raise NotImplementedError
+
+    def psi(self, u):
+        raise NotImplementedError
+
+    def weight(self, u):
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(k={self.k:g})"
+
+
+@dataclass(frozen=True)
+class L2(Loss):
+    name = "L2"
+
+    def rho(self, u):
+        u = np.asarray(u, dtype=float)
+        return 0.5 * u * u
+
+    def psi(self, u):
+        return np.asarray(u, dtype=float).copy()
+
+    def weight(self, u):
+        return np.ones_like(np.asarray(u, dtype=float))
+
+    def __repr__(self) -> str:
+        return "L2()"
+
+
+@dataclass(frozen=True)
+class L1(Loss):
+    name = "L1"
+
+    def rho(self, u):
+        return np.abs(np.asarray(u, dtype=float))
+
+    def psi(self, u):
+        return np.sign(np.asarray(u, dtype=float))
+
+    def weight(self, u):
+        return 1.0 / np.maximum(np.abs(np.asarray(u, dtype=float)), L1_EPS)
+
+    def __repr__(self) -> str:
+        return "L1()"
+
+
+@dataclass(frozen=True)
+class Huber(Loss):
+    k: float = 1.345
+    name = "Huber"
+
+    def rho(self, u):
+        a = np.abs(np.asarray(u, dtype=float))
+        return np.where(a <= self.k, 0.5 * a * a, self.k * a - 0.5 * self.k**2)
+
+    def psi(self, u):
+        u = np.asarray(u, dtype=float)
+        return np.clip(u, -self.k, self.k)
+
+    def weight(self, u):
+        a = np.abs(np.asarray(u, dtype=float))
+        return np.where(a <= self.k, 1.0, self.k / np.maximum(a, 1e-300))
+
+
+@dataclass(frozen=True)
+class Cauchy(Loss):
+    k: float = 2.3849
+    name = "Cauchy"
+
+    def rho(self, u):
+        u = np.asarray(u, dtype=float)
+        return 0.5 * self.k**2 * np.log1p((u / self.k) ** 2)
+
+    def psi(self, u):
+        u = np.asarray(u, dtype=float)
+        return u / (1.0 + (u / self.k) ** 2)
+
+    def weight(self, u):
+        u = np.asarray(u, dtype=float)
+        return 1.0 / (1.0 + (u / self.k) ** 2)
+
+
+@dataclass(frozen=True)
+class GemanMcClure(Loss):
+    k: float = 1.0
+    name = "GemanMcClure"
+
+    def rho(self, u):
+        u = np.asarray(u, dtype=float)
+        return 0.5 * u * u / (1.0 + (u / self.k) ** 2)
+
+    def psi(self, u):
+        u = np.asarray(u, dtype=float)
+        return u / (1.0 + (u / self.k) ** 2) ** 2
+
+    def weight(self, u):
+        u = np.asarray(u, dtype=float)
+        return 1.0 / (1.0 + (u / self.k) ** 2) ** 2
+
+
+_LOSSES = {"l2": L2, "l1": L1, "huber": Huber, "cauchy": Cauchy, "gemanmcclure": GemanMcClure,
+           "geman-mcclure": GemanMcClure, "geman_mcclure": GemanMcClure}
+
+
+def get(name, k: float | None = None) -> Loss:
+    """A loss by name ('L2', 'L1', 'Huber', 'Cauchy', 'GemanMcClure'), with width k (None: default)."""
+    if isinstance(name, Loss):
+        return name
+    if not isinstance(name, str) or name.lower() not in _LOSSES:
+        raise ValueError(f"unknown loss {name!r}; choose one of L2, L1, Huber, Cauchy, GemanMcClure")
+    cls = _LOSSES[name.lower()]
+    if k is None or cls in (L2, L1):
+        return cls()
+    return cls(k=positive("k (kernel width)", k))
+
+
+@dataclass
+class IrlsResult:
+    """x: estimate; weights: final IRLS weights (m,); iterations; converged; history of x;
+    Sigma_x: covariance of the last weighted solve."""
+
+    x: np.ndarray
+    weights: np.ndarray
+    iterations: int
+    converged: bool
+    message: str
+    history: list
+    Sigma_x: np.ndarray
+
+
+def irls(H, z, loss: Loss | str = "huber", Sigma=None, *, x0=None, tol: float = 1e-10,
+         max_iter: int = 100) -> IrlsResult:
+    """Iteratively reweighted least squares for z = H x + v with a robust loss.
+
+    Each iteration: u = W (z - H x) (whitened residuals, W^T W = Sigma^{-1}), w = loss.weight(u),
+    then solve the weighted LS problem with weights w on the whitened rows (course_lib.lsq.solve).
+    Starts from the L2 solution unless x0 is given. Stops when ||dx|| <= tol (||x|| + tol).
+    """
+    loss = get(loss)
+    H = as_array("H", H, ndim=2)
+    m, n = H.shape
+    z = as_vector("z", z, m)
+    W = np.eye(m) if Sigma is None else lsq.whiten(Sigma, m)
+    Hw, zw = W @ H, W @ z
+    x = lsq.solve(Hw, zw).x if x0 is None else as_vector("x0", x0, n).copy()
+    hist = [x.copy()]
+    w = np.ones(m)
+    res = None
+    for it in range(1, max_iter + 1):
+        u = zw - Hw @ x
+        w = loss.weight(u)
+        sw = np.sqrt(w)
+        res = lsq.solve(Hw * sw[:, None], zw * sw)
+        dx = res.x - x
+        x = res.x
+        hist.append(x.copy())
+        if np.linalg.norm(dx) <= tol * (np.linalg.norm(x) + tol):
+            return IrlsResult(x, loss.weight(zw - Hw @ x), it, True, "step below tol", hist, res.Sigma_x)
+    return IrlsResult(x, w, max_iter, False, f"stopped after max_iter={max_iter} iterations", hist,
+                      res.Sigma_x if res is not None else np.full((n, n), np.nan))
