@@ -97,7 +97,8 @@ class _Problem:
 
     def r(self, x, check: bool = False) -> np.ndarray:
         self.n_fev += 1
-        r = np.asarray(self.residual_fn(x), dtype=float)
+        with np.errstate(over="ignore", invalid="ignore"):  # a trial step may overflow: it is rejected
+            r = np.asarray(self.residual_fn(x), dtype=float)
         if r.ndim == 0:
             r = r.reshape(1)
         if r.ndim != 1:
@@ -128,7 +129,9 @@ class _Problem:
 
 
 def _cost(r) -> float:
-    return 0.5 * float(r @ r)
+    with np.errstate(over="ignore", invalid="ignore"):
+        e = 0.5 * float(r @ r)
+    return e if np.isfinite(e) else np.inf
 
 
 def _converged_cost(e_old: float, e_new: float, tol: float, rtol: float) -> bool:
@@ -300,11 +303,12 @@ def levenberg_marquardt(residual: Residual, jacobian: Jacobian, x0, *, mu0: Opti
                 mu, nu = mu * nu, nu * 2.0
             else:
                 mu *= 10.0
+            if predicted <= max(tol, max(rtol, 8 * np.finfo(float).eps) * e):
+                # even the model promises no decrease beyond rounding: a minimum to working precision
+                return OptimResult(x, e, True, k, "no step decreases the cost beyond rounding (minimum reached "
+                                   "to working precision)", "levenberg_marquardt", hist, P.n_fev, P.n_jev)
             if _small_step(dx, x, np.finfo(float).eps) or mu > 1e300:
-                grad_ok = gnorm <= np.sqrt(gtol)
-                return OptimResult(x, e, bool(grad_ok), k,
-                                   "no step decreases the cost any more (at a minimum to working precision)"
-                                   if grad_ok else "no decrease found although the gradient is not small",
+                return OptimResult(x, e, False, k, "no decrease found although the gradient is not small",
                                    "levenberg_marquardt", hist, P.n_fev, P.n_jev)
     return OptimResult(x, e, False, k, f"stopped after max_iter={max_iter} iterations without meeting the "
                        "tolerances", "levenberg_marquardt", hist, P.n_fev, P.n_jev)
