@@ -32,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._validate import as_vector
+from ._validate import as_array, as_vector
 
 Residual = Callable[[np.ndarray], np.ndarray]
 Jacobian = Callable[[np.ndarray], np.ndarray]
@@ -382,17 +382,29 @@ def newton(residual: Residual, jacobian: Jacobian, x0, *, hessian: Optional[Call
     hessian(x) -> (n, n) the exact Hessian of e, i.e. J^T J + sum_i r_i nabla^2 r_i; None uses
     central finite differences of g (numerical_hessian). Pure Newton: where the Hessian is not
     positive definite the step may go uphill (the notebook shows it); a singular Hessian stops
-    with converged=False.
+    with converged=False, and so does a stop at a stationary point whose Hessian is not positive
+    definite (a saddle or a maximum: pure Newton is attracted by any stationary point).
     """
     P = _Problem(residual, jacobian, x0)
     x, r = P.x0, P.r0
     e = _cost(r)
     g = P.J(x).T @ r
     hist = [IterRecord(x.copy(), e, 0.0, float(np.max(np.abs(g))))]
+
+    def hess(x):
+        return np.asarray(hessian(x), dtype=float) if hessian is not None else numerical_hessian(P.residual_fn, P.jacobian_fn, x)
+
+    def done(k: int, why: str) -> OptimResult:
+        lam_min = float(np.linalg.eigvalsh(hess(x)).min())
+        if lam_min > 0:
+            return OptimResult(x, e, True, k, why, "newton", hist, P.n_fev, P.n_jev)
+        return OptimResult(x, e, False, k, f"stopped ({why}) at a stationary point that is not a minimum: the "
+                           f"Hessian has an eigenvalue {lam_min:.3g} <= 0 (a saddle or a maximum)", "newton", hist, P.n_fev, P.n_jev)
+
     for k in range(1, max_iter + 1):
         if hist[-1].grad_norm <= gtol:
-            return OptimResult(x, e, True, k - 1, f"gradient below gtol={gtol:g}", "newton", hist, P.n_fev, P.n_jev)
-        Hs = np.asarray(hessian(x), dtype=float) if hessian is not None else numerical_hessian(P.residual_fn, P.jacobian_fn, x)
+            return done(k - 1, f"gradient below gtol={gtol:g}")
+        Hs = hess(x)
         if Hs.shape != (P.n, P.n):
             raise ValueError(f"hessian(x) returned shape {Hs.shape}, expected ({P.n}, {P.n})")
         try:
@@ -407,8 +419,58 @@ def newton(residual: Residual, jacobian: Jacobian, x0, *, hessian: Optional[Call
         g = P.J(x).T @ r
         hist.append(IterRecord(x.copy(), e, float(np.linalg.norm(dx)), float(np.max(np.abs(g)))))
         if _converged_cost(e_old, e, tol, rtol):
-            return OptimResult(x, e, True, k, "cost decrease below tolerance", "newton", hist, P.n_fev, P.n_jev)
+            return done(k, "cost decrease below tolerance")
         if _small_step(dx, x, xtol):
-            return OptimResult(x, e, True, k, f"step below xtol={xtol:g}", "newton", hist, P.n_fev, P.n_jev)
+            return done(k, f"step below xtol={xtol:g}")
     return OptimResult(x, e, False, max_iter, f"stopped after max_iter={max_iter} iterations without meeting the "
                        "tolerances", "newton", hist, P.n_fev, P.n_jev)
+
+
+@dataclass
+class ExampleProblem:
+    """The 2-D problem of notebooks 03-06: locate a position x = (x_1, x_2) [m] from ranges to beacons.
+
+    r_i(x) = ||x - b_i|| - rho_i,  J_i = (x - b_i)^T / ||x - b_i||,
+    nabla^2 e = J^T J + sum_i r_i (I - u_i u_i^T) / ||x - b_i||   (u_i = J_i^T, e = 1/2 ||r||^2).
+    beacons_m (k, 2), ranges_m (k,) measured ranges rho_i, x_true_m (2,), x0_m (2,) the common start;
+    xlim / ylim frame the contour plots.
+    """
+
+    beacons_m: np.ndarray
+    ranges_m: np.ndarray
+    x_true_m: np.ndarray
+    x0_m: np.ndarray
+    sigma_m: float
+    xlim: tuple = (-30.0, 70.0)
+    ylim: tuple = (-15.0, 95.0)
+
+    def residual(self, x) -> np.ndarray:
+        return np.linalg.norm(np.asarray(x, dtype=float) - self.beacons_m, axis=1) - self.ranges_m
+
+    def jacobian(self, x) -> np.ndarray:
+        d = np.asarray(x, dtype=float) - self.beacons_m
+        return d / np.linalg.norm(d, axis=1)[:, None]
+
+    def hessian(self, x) -> np.ndarray:
+        d = np.asarray(x, dtype=float) - self.beacons_m
+        dist = np.linalg.norm(d, axis=1)
+        u = d / dist[:, None]
+        r = dist - self.ranges_m
+        curvature = (np.eye(2)[None] - u[:, :, None] * u[:, None, :]) / dist[:, None, None]
+        return u.T @ u + np.einsum("i,ijk->jk", r, curvature)
+
+    def cost(self, x) -> float:
+        r = self.residual(x)
+        return 0.5 * float(r @ r)
+
+
+def example_problem(*, beacons_m=((0.0, 0.0), (40.0, 0.0), (15.0, 6.0)), x_true_m=(25.0, 45.0),
+                    x0_m=(-20.0, 80.0), sigma_m: float = 0.5, seed: int = 2021) -> ExampleProblem:
+    """The shared example of notebooks 03-06: ranges [m] with N(0, sigma_m^2) noise (seeded) from
+    x_true_m to beacons nearly on a line, so the valley of e(x) is long and curved and a mirror
+    local minimum lies on the other side of the beacons."""
+    beacons = as_array("beacons_m", beacons_m, shape=(None, 2))
+    x_true = as_vector("x_true_m", x_true_m, 2)
+    rng = np.random.default_rng(seed)
+    ranges = np.linalg.norm(x_true - beacons, axis=1) + sigma_m * rng.standard_normal(len(beacons))
+    return ExampleProblem(beacons, ranges, x_true, as_vector("x0_m", x0_m, 2).copy(), float(sigma_m))
