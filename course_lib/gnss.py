@@ -243,3 +243,379 @@ def pseudorange_rate(pos_rx_ecef_m, vel_rx_ecef_mps, clock_drift_mps, pos_sv_ece
     J_vel[:, 0] += k * p_sv[:, 1]
     J_vel[:, 1] -= k * p_sv[:, 0]
     return rate, J_pos, J_vel
+
+
+# ---- weighting: the documented sigma model -------------------------------------------------------
+
+CN0_REF_DBHZ = 45.0
+"""Reference carrier-to-noise density of the sigma model [dB-Hz]."""
+
+
+def sigma_pr_model(el_deg, cn0_dbhz, *, sigma_cn0_m: float = 1.0, sigma_el_m: float = 0.5,
+                   cn0_ref_dbhz: float = CN0_REF_DBHZ):
+    """1-sigma pseudorange error [m] from C/N0 (tracking noise) and elevation (multipath).
+
+        sigma_pr^2 = sigma_cn0^2 10^((C/N0_ref - C/N0) / 10) + sigma_el^2 / sin^2(el)
+
+    The first term is the code-tracking noise, whose variance scales with 1 / (C/N0) (a 10 dB
+    weaker signal has 10x the variance); the second is the multipath of a line-of-sight signal,
+    growing at low elevation. Defaults: 1.0 m at 45 dB-Hz, 0.5 m at zenith (2.9 m at 10 degrees).
+    el_deg, cn0_dbhz (K,) -> (K,) [m]. Used by course_lib.scenarios to fill `sigma_pr_m` (the
+    line-of-sight errors it simulates have exactly this standard deviation) and by `weights`.
+    """
+    el = np.radians(np.clip(np.asarray(el_deg, dtype=float), 1.0, 90.0))
+    cn0 = np.asarray(cn0_dbhz, dtype=float)
+    var = sigma_cn0_m ** 2 * 10.0 ** ((cn0_ref_dbhz - cn0) / 10.0) + sigma_el_m ** 2 / np.sin(el) ** 2
+    return np.sqrt(var)
+
+
+def sigma_prr_model(cn0_dbhz, *, sigma_ref_mps: float = 0.05, cn0_ref_dbhz: float = CN0_REF_DBHZ):
+    """1-sigma pseudorange-rate (Doppler) error [m/s]: sigma_ref 10^((C/N0_ref - C/N0) / 20).
+
+    The Doppler tracking noise scales like the code noise with 1 / sqrt(C/N0); 0.05 m/s at
+    45 dB-Hz by default. cn0_dbhz (K,) -> (K,) [m/s].
+    """
+    cn0 = np.asarray(cn0_dbhz, dtype=float)
+    return sigma_ref_mps * 10.0 ** ((cn0_ref_dbhz - cn0) / 20.0)
+
+
+def sigma_pr_elevation(el_deg, *, a_m: float = 0.5, b_m: float = 0.5):
+    """Elevation-only sigma [m] (when no C/N0 is reported): sigma^2 = a^2 + b^2 / sin^2(el)."""
+    el = np.radians(np.clip(np.asarray(el_deg, dtype=float), 1.0, 90.0))
+    return np.sqrt(a_m ** 2 + b_m ** 2 / np.sin(el) ** 2)
+
+
+WEIGHTINGS = ("sigma", "cn0_el", "elevation", "equal")
+
+
+def pr_sigmas(meas: GnssMeasurements, weighting: str = "sigma") -> np.ndarray:
+    """Pseudorange 1-sigma per row [m] for WLS weights W = diag(1 / sigma^2).
+
+    "sigma": the measurements' own sigma_pr_m; "cn0_el": sigma_pr_model(el, C/N0);
+    "elevation": sigma_pr_elevation(el); "equal": 1 m for every row (ordinary least squares).
+    """
+    if weighting == "sigma":
+        return meas.sigma_pr_m
+    if weighting == "cn0_el":
+        return sigma_pr_model(meas.el_deg, meas.cn0_dbhz)
+    if weighting == "elevation":
+        return sigma_pr_elevation(meas.el_deg)
+    if weighting == "equal":
+        return np.ones(meas.n_rows)
+    raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+
+
+# ---- WLS positioning per epoch (derived in notebooks/08_gnss_positioning.ipynb) -----------------
+
+class GnssEpochError(ValueError):
+    """An epoch cannot be solved (too few satellites, NaN input, singular geometry); `.epoch` says which."""
+
+    def __init__(self, epoch: int, message: str):
+        super().__init__(f"epoch {epoch}: {message}")
+        self.epoch = epoch
+
+
+OK, TOO_FEW, SINGULAR, NOT_CONVERGED, BAD_INPUT = 0, 1, 2, 3, 4
+STATUS_NAMES = {OK: "ok", TOO_FEW: "too few satellites", SINGULAR: "singular geometry",
+                NOT_CONVERGED: "not converged", BAD_INPUT: "bad input"}
+
+
+@dataclass
+class WlsEpoch:
+    """One epoch's WLS solution.
+
+    x: state [x, y, z (ECEF m), b_sys... (m)] with one bias per constellation of `systems`;
+    pos_ecef_m (3,), clock_bias_m (n_sys,) (NaN for a constellation without satellites this
+    epoch), Sigma_x: covariance of x [m^2] (from the weights: (J^T W J)^{-1}), rows: the rows used,
+    residuals_m: z - h(x) at the solution for those rows, optim: the OptimResult of Gauss-Newton.
+    """
+
+    epoch: int
+    x: np.ndarray
+    pos_ecef_m: np.ndarray
+    clock_bias_m: np.ndarray
+    Sigma_x: np.ndarray
+    systems: np.ndarray
+    rows: np.ndarray
+    residuals_m: np.ndarray
+    optim: object
+
+
+def _pr_problem(meas, rows, sys_cols, sigma):
+    """Whitened residual r(x) = (h(x) - z) / sigma and Jacobian J = [dh/dp, dh/db] / sigma."""
+    p_sv = meas.pos_sv_ecef_m[rows]
+    z = meas.pr_m[rows]
+    m = rows.size
+    n_b = int(sys_cols.max()) + 1
+    A = np.zeros((m, n_b))
+    A[np.arange(m), sys_cols] = 1.0   # d rho / d b_sys = 1 for the row's constellation
+
+    def h_and_J(x):
+        rho, J_pos = pseudorange(np.broadcast_to(x[:3], (m, 3)), A @ x[3:], p_sv)
+        return rho, np.hstack([J_pos, A])
+
+    def residual(x):
+        return (h_and_J(x)[0] - z) / sigma
+
+    def jacobian(x):
+        return h_and_J(x)[1] / sigma[:, None]
+
+    return residual, jacobian, h_and_J
+
+
+def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", elevation_mask_deg: float | None = None,
+              x0=None, max_iter: int = 20, xtol: float = 1e-9) -> WlsEpoch:
+    """Weighted least-squares position and clock biases of epoch k by Gauss-Newton.
+
+    Minimises e(x) = 1/2 sum_i ((rho_i - h_i(x)) / sigma_i)^2 with
+    h_i(x) = ||p_sat,i - p|| + (omega_e / c)(x_sat y - y_sat x) + b_sys(i), using
+    course_lib.optim.gauss_newton. State order [x, y, z, b_sys...] (one bias per constellation
+    present at this epoch, in the order of meas.systems). Rows with NaN pseudorange are missing
+    and skipped; rows below `elevation_mask_deg` [deg] are dropped.
+    x0: start (3 + n_sys,), default the Earth's centre with zero biases (Gauss-Newton converges
+    from there for satellites 20,000 km away).
+    Raises GnssEpochError for fewer than 3 + n_sys satellites, NaN satellite positions or sigmas,
+    singular geometry, or no convergence within max_iter.
+    """
+    from . import optim
+
+    k = int(k)
+    if not 0 <= k < meas.n_epochs:
+        raise IndexError(f"epoch {k} is out of range: the measurements have {meas.n_epochs} epochs")
+    sl = meas.rows_of(k)
+    rows = np.arange(sl.start, sl.stop)
+    rows = rows[np.isfinite(meas.pr_m[rows])]
+    if elevation_mask_deg is not None:
+        rows = rows[~(meas.el_deg[rows] < elevation_mask_deg)]
+    sigma_all = pr_sigmas(meas, weighting)
+    for name, arr in (("pos_sv_ecef_m", meas.pos_sv_ecef_m[rows]), ("sigma_pr_m", sigma_all[rows])):
+        bad = ~np.all(np.isfinite(np.reshape(arr, (rows.size, -1))), axis=1)
+        if np.any(bad):
+            raise GnssEpochError(k, f"{name} is NaN for satellite {meas.sv[rows[bad][0]]} (row {rows[bad][0]})")
+    systems_all = meas.systems
+    present = np.unique(meas.system[rows])
+    n_unknown = 3 + present.size
+    if rows.size < max(n_unknown, 4):
+        raise GnssEpochError(k, f"{rows.size} usable satellite(s) for {max(n_unknown, 4)} unknowns (position and "
+                                f"{present.size} clock bias(es)); at least {max(n_unknown, 4)} are needed")
+    sys_cols = np.searchsorted(present, meas.system[rows])
+    sigma = sigma_all[rows]
+    residual, jacobian, h_and_J = _pr_problem(meas, rows, sys_cols, sigma)
+    if x0 is None:
+        x_start = np.zeros(n_unknown)
+    else:
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape == (3 + systems_all.size,):   # full state: keep the biases of the present systems
+            x_start = np.concatenate([x0[:3], x0[3:][np.searchsorted(systems_all, present)]])
+        elif x0.shape == (n_unknown,):
+            x_start = x0.copy()
+        elif x0.shape == (3,):
+            x_start = np.concatenate([x0, np.zeros(present.size)])
+        else:
+            raise GnssEpochError(k, f"x0 must have 3, {n_unknown} or {3 + systems_all.size} entries, got shape {x0.shape}")
+        if not np.all(np.isfinite(x_start)):
+            raise GnssEpochError(k, "x0 contains NaN or inf")
+    res = optim.gauss_newton(residual, jacobian, x_start, max_iter=max_iter, xtol=xtol, tol=0.0, rtol=1e-14)
+    if not res.converged:
+        code = SINGULAR if "singular" in res.message else NOT_CONVERGED
+        err = GnssEpochError(k, f"{STATUS_NAMES[code]}: Gauss-Newton stopped ({res.message})")
+        err.status = code
+        raise err
+    x = res.x
+    J = jacobian(x)
+    JtJ = J.T @ J
+    s = np.linalg.svd(J, compute_uv=False)
+    if s[-1] <= 1e-10 * s[0]:
+        err = GnssEpochError(k, f"singular geometry (condition number of J {s[0] / max(s[-1], 1e-300):.3g})")
+        err.status = SINGULAR
+        raise err
+    Sigma_x = np.linalg.inv(JtJ)
+    bias = np.full(systems_all.size, np.nan)
+    bias[np.searchsorted(systems_all, present)] = x[3:]
+    rho, _ = h_and_J(x)
+    return WlsEpoch(k, x, x[:3].copy(), bias, Sigma_x, present, rows, meas.pr_m[rows] - rho, res)
+
+
+@dataclass
+class WlsResult:
+    """WLS of every epoch. pos_ecef_m (N, 3) and clock_bias_m (N, n_sys) [m], NaN where the epoch
+    was not solved; status (N,) codes (gnss.OK, TOO_FEW, SINGULAR, NOT_CONVERGED, BAD_INPUT) and
+    message (N,) text; n_sat (N,) rows used; Sigma_pos (N, 3, 3) [m^2]; iterations (N,);
+    residuals_m (K,) per measurement row (NaN for rows not used); systems (n_sys,)."""
+
+    pos_ecef_m: np.ndarray
+    clock_bias_m: np.ndarray
+    status: np.ndarray
+    message: np.ndarray
+    n_sat: np.ndarray
+    Sigma_pos: np.ndarray
+    iterations: np.ndarray
+    residuals_m: np.ndarray
+    systems: np.ndarray
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.status == OK
+
+    @property
+    def availability(self) -> float:
+        return float(np.mean(self.ok)) if self.ok.size else 0.0
+
+
+def wls(meas: GnssMeasurements, *, weighting: str = "sigma", elevation_mask_deg: float | None = None,
+        max_iter: int = 20, warm_start: bool = True) -> WlsResult:
+    """WLS (:func:`wls_epoch`) at every epoch; an epoch that cannot be solved gets NaN and a status.
+
+    warm_start: start each epoch from the previous solution (fewer iterations; the first epoch and
+    any epoch after a failure start from the Earth's centre). Never raises for a bad epoch.
+    """
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+    n, n_sys = meas.n_epochs, meas.systems.size
+    pos = np.full((n, 3), np.nan)
+    bias = np.full((n, n_sys), np.nan)
+    status = np.full(n, OK, dtype=np.int64)
+    message = np.full(n, "ok", dtype=object)
+    n_sat = np.zeros(n, dtype=np.int64)
+    Sigma = np.full((n, 3, 3), np.nan)
+    iters = np.zeros(n, dtype=np.int64)
+    resid = np.full(meas.n_rows, np.nan)
+    x_prev = None
+    for k in range(n):
+        try:
+            sol = wls_epoch(meas, k, weighting=weighting, elevation_mask_deg=elevation_mask_deg,
+                            x0=x_prev if warm_start else None, max_iter=max_iter)
+        except GnssEpochError as exc:
+            status[k] = getattr(exc, "status", TOO_FEW if "usable satellite" in str(exc) else BAD_INPUT)
+            message[k] = str(exc)
+            x_prev = None
+            continue
+        pos[k], bias[k] = sol.pos_ecef_m, sol.clock_bias_m
+        n_sat[k] = sol.rows.size
+        Sigma[k] = sol.Sigma_x[:3, :3]
+        iters[k] = sol.optim.iterations
+        resid[sol.rows] = sol.residuals_m
+        x_prev = np.concatenate([sol.pos_ecef_m, np.where(np.isfinite(sol.clock_bias_m), sol.clock_bias_m, 0.0)])
+    return WlsResult(pos, bias, status, message.astype(str), n_sat, Sigma, iters, resid, meas.systems)
+
+
+# ---- velocity from Doppler -----------------------------------------------------------------------
+
+@dataclass
+class VelocityResult:
+    """LS velocity of every epoch: vel_ecef_mps (N, 3), clock_drift_mps (N,), Sigma_vel (N, 3, 3)
+    [m^2/s^2], status (N,) (gnss.OK or TOO_FEW), n_sat (N,)."""
+
+    vel_ecef_mps: np.ndarray
+    clock_drift_mps: np.ndarray
+    Sigma_vel: np.ndarray
+    status: np.ndarray
+    n_sat: np.ndarray
+
+
+def velocity_ls(meas: GnssMeasurements, pos_ecef_m) -> VelocityResult:
+    """Receiver velocity and clock drift from pseudorange rates, per epoch, by linear WLS.
+
+    The rate model is linear in (v_rx, d): rho_dot = rho_dot(p, v=0, d=0) + J_vel v + d, so
+    z = rho_dot_meas - rho_dot(p, 0, 0) = [J_vel, 1] [v; d] + eps, weighted by 1 / sigma_prr^2,
+    solved with course_lib.lsq.solve. pos_ecef_m (N, 3) [m]: receiver positions (e.g. from
+    :func:`wls`); epochs with a NaN position or fewer than 4 rates get NaN and status TOO_FEW.
+    """
+    from . import lsq
+
+    pos = as_array("pos_ecef_m", pos_ecef_m, shape=(meas.n_epochs, 3), finite=False)
+    n = meas.n_epochs
+    vel = np.full((n, 3), np.nan)
+    drift = np.full(n, np.nan)
+    Sigma = np.full((n, 3, 3), np.nan)
+    status = np.full(n, TOO_FEW, dtype=np.int64)
+    n_sat = np.zeros(n, dtype=np.int64)
+    ok_row = np.isfinite(meas.prr_mps) & np.all(np.isfinite(meas.vel_sv_ecef_mps), axis=1)
+    p_rows = pos[meas.epoch]
+    ok_row &= np.all(np.isfinite(p_rows), axis=1)
+    rate0 = np.full(meas.n_rows, np.nan)
+    J_vel = np.full((meas.n_rows, 3), np.nan)
+    if np.any(ok_row):
+        r0, _, Jv = pseudorange_rate(p_rows[ok_row], np.zeros((int(ok_row.sum()), 3)), np.zeros(int(ok_row.sum())),
+                                     meas.pos_sv_ecef_m[ok_row], meas.vel_sv_ecef_mps[ok_row])
+        rate0[ok_row], J_vel[ok_row] = r0, Jv
+    for k, sl in enumerate(meas.epoch_slices()):
+        rows = np.arange(sl.start, sl.stop)[ok_row[sl]]
+        n_sat[k] = rows.size
+        if rows.size < 4:
+            continue
+        H = np.hstack([J_vel[rows], np.ones((rows.size, 1))])
+        z = meas.prr_mps[rows] - rate0[rows]
+        try:
+            res = lsq.solve(H, z, meas.sigma_prr_mps[rows] ** 2)
+        except lsq.RankDeficientError:
+            status[k] = SINGULAR
+            continue
+        vel[k], drift[k], Sigma[k] = res.x[:3], res.x[3], res.Sigma_x[:3, :3]
+        status[k] = OK
+    return VelocityResult(vel, drift, Sigma, status, n_sat)
+
+
+# ---- dilution of precision -----------------------------------------------------------------------
+
+def dop(pos_rx_ecef_m, pos_sv_ecef_m, system=None) -> dict:
+    """Dilution of precision of one epoch's geometry.
+
+    G = [-u_i^T, e_sys(i)^T] (rows: unit line of sight receiver->satellite, clock columns of the
+    constellations present); Q = (G^T G)^{-1}; the position block is rotated to the receiver's ENU:
+    Q_enu = R Q_pos R^T. Returns dict(GDOP, PDOP, HDOP, VDOP, TDOP) (TDOP of the first clock).
+    pos_rx_ecef_m (3,), pos_sv_ecef_m (K, 3) [m], system (K,) codes (default: one constellation).
+    Raises ValueError when the geometry is singular or K < 3 + n_sys.
+    """
+    from . import geodesy
+
+    p_rx = as_array("pos_rx_ecef_m", pos_rx_ecef_m, shape=(3,))
+    p_sv = as_array("pos_sv_ecef_m", pos_sv_ecef_m, shape=(None, 3))
+    sys_ = np.zeros(p_sv.shape[0], dtype=np.int64) if system is None else np.asarray(system, dtype=np.int64)
+    present, cols = np.unique(sys_, return_inverse=True)
+    n_u = 3 + present.size
+    if p_sv.shape[0] < n_u:
+        raise ValueError(f"DOP needs at least {n_u} satellites (3 + {present.size} clock(s)), got {p_sv.shape[0]}")
+    d = p_sv - p_rx
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    G = np.zeros((p_sv.shape[0], n_u))
+    G[:, :3] = -u
+    G[np.arange(p_sv.shape[0]), 3 + cols] = 1.0
+    s = np.linalg.svd(G, compute_uv=False)
+    if s[-1] <= 1e-10 * s[0]:
+        raise ValueError(f"DOP: singular geometry (condition number {s[0] / max(s[-1], 1e-300):.3g})")
+    Q = np.linalg.inv(G.T @ G)
+    lla = geodesy.ecef_to_lla(p_rx)
+    R = geodesy.rot_enu_ecef(lla[0], lla[1])
+    Qe = R @ Q[:3, :3] @ R.T
+    return {"GDOP": float(np.sqrt(np.trace(Q))), "PDOP": float(np.sqrt(np.trace(Qe))),
+            "HDOP": float(np.sqrt(Qe[0, 0] + Qe[1, 1])), "VDOP": float(np.sqrt(Qe[2, 2])),
+            "TDOP": float(np.sqrt(Q[3, 3]))}
+
+
+# ---- evaluation (every notebook's tables use these) ----------------------------------------------
+
+def horizontal_errors_m(pos_ecef_m, truth_pos_ecef_m) -> np.ndarray:
+    """Horizontal error per epoch [m]: ||(e, n)|| of R_enu_ecef(truth) (p - p_truth), in the local
+    ENU frame of each true position. pos_ecef_m, truth_pos_ecef_m (N, 3) [m]; NaN where the
+    estimate is NaN (epoch unavailable)."""
+    from . import geodesy
+
+    p = as_array("pos_ecef_m", pos_ecef_m, shape=(None, 3), finite=False)
+    t = as_array("truth_pos_ecef_m", truth_pos_ecef_m, shape=(p.shape[0], 3))
+    lla = geodesy.ecef_to_lla(t)
+    R = geodesy.rot_enu_ecef(lla[:, 0], lla[:, 1])
+    d_enu = np.einsum("nij,nj->ni", R, p - t)
+    return np.hypot(d_enu[:, 0], d_enu[:, 1])
+
+
+def error_stats(errors) -> dict:
+    """dict(mean_m, std_m, max_m, availability) of an error series [m] (NaN = unavailable epoch;
+    the statistics are over the available ones, availability is their share)."""
+    e = as_array("errors", errors, ndim=1, finite=False)
+    ok = np.isfinite(e)
+    if not np.any(ok):
+        return {"mean_m": float("nan"), "std_m": float("nan"), "max_m": float("nan"), "availability": 0.0}
+    v = e[ok]
+    return {"mean_m": float(v.mean()), "std_m": float(v.std()), "max_m": float(v.max()),
+            "availability": float(ok.mean())}
