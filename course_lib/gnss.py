@@ -364,7 +364,8 @@ def _pr_problem(meas, rows, sys_cols, sigma):
 
 
 def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", elevation_mask_deg: float | None = None,
-              x0=None, max_iter: int = 20, xtol: float = 1e-9) -> WlsEpoch:
+              x0=None, max_iter: int = 20, xtol: float = 1e-9,
+              height_range_m: tuple = (-30_000.0, 100_000.0)) -> WlsEpoch:
     """Weighted least-squares position and clock biases of epoch k by Gauss-Newton.
 
     Minimises e(x) = 1/2 sum_i ((rho_i - h_i(x)) / sigma_i)^2 with
@@ -375,7 +376,9 @@ def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", eleva
     x0: start (3 + n_sys,), default the Earth's centre with zero biases (Gauss-Newton converges
     from there for satellites 20,000 km away).
     Raises GnssEpochError for fewer than 3 + n_sys satellites, NaN satellite positions or sigmas,
-    singular geometry, or no convergence within max_iter.
+    singular geometry, no convergence within max_iter, or a solution whose distance from the mean
+    Earth sphere (radius 6371 km) is outside `height_range_m` (the wrong root of the range
+    equations, which an exactly determined epoch can converge to).
     """
     from . import optim
 
@@ -422,6 +425,14 @@ def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", eleva
         err.status = code
         raise err
     x = res.x
+    h_m = float(np.linalg.norm(x[:3])) - 6_371_000.0
+    if not (height_range_m[0] <= h_m <= height_range_m[1]):
+        # an exactly determined or badly conditioned epoch can converge to the second root of the
+        # range equations, thousands of kilometres away: report it instead of returning it
+        err = GnssEpochError(k, f"Gauss-Newton converged to an implausible position ({h_m / 1000:.0f} km from the "
+                                f"mean Earth surface, {rows.size} satellites for {n_unknown} unknowns)")
+        err.status = NOT_CONVERGED
+        raise err
     J = jacobian(x)
     JtJ = J.T @ J
     s = np.linalg.svd(J, compute_uv=False)
