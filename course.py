@@ -54,7 +54,9 @@ def setup() -> Path:
 
 def lab(args: list[str]) -> int:
     py = setup()
-    cmd = [str(py), "-m", "jupyterlab", "notebooks/00_welcome.ipynb", *args]
+    # Serve the whole kit (notebooks/, exercises/) and open the first notebook in the browser.
+    cmd = [str(py), "-m", "jupyterlab", f"--ServerApp.root_dir={ROOT}",
+           "--LabApp.default_url=/lab/tree/notebooks/00_welcome.ipynb", *args]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         cmd.append("--allow-root")
     print("course.py: starting JupyterLab:", " ".join(cmd[2:]), flush=True)
