@@ -183,7 +183,7 @@ def geometric_range(pos_rx_ecef_m, pos_sv_ecef_m):
     """Range with the Earth-rotation (Sagnac) term and its Jacobian with respect to p_rx.
 
     r = ||p_sat - p_rx|| + (omega_e / c) (x_sat y_rx - y_sat x_rx)
-    dr/dp_rx = -u^T + (omega_e / c) [y_sat, -x_sat, 0]
+    dr/dp_rx = -u^T + (omega_e / c) [-y_sat, x_sat, 0]
 
     pos_rx_ecef_m (K, 3) or (3,), pos_sv_ecef_m (K, 3) [m]. Returns r (K,) [m], J (K, 3) [-], u (K, 3).
     """
@@ -198,8 +198,8 @@ def geometric_range(pos_rx_ecef_m, pos_sv_ecef_m):
     k = OMEGA_E_RADPS / C_MPS
     r = norm + k * (p_sv2[:, 0] * p_rx2[:, 1] - p_sv2[:, 1] * p_rx2[:, 0])
     J = -u.copy()
-    J[:, 0] += k * p_sv2[:, 1]
-    J[:, 1] -= k * p_sv2[:, 0]
+    J[:, 0] -= k * p_sv2[:, 1]
+    J[:, 1] += k * p_sv2[:, 0]
     return r, J, u
 
 
