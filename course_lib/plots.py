@@ -59,7 +59,7 @@ def cost_history(results: dict, ax=None, logy: bool = True):
     if ax is None:
         _, ax = plt.subplots()
     for label, res in results.items():
-        costs = [h.cost for h in res.history]
+        costs = [h.cost for h in res.history if h.accepted]  # rejected LM trials are not iterates
         ax.plot(range(len(costs)), costs, "o-", ms=3, label=label, color=COLORS.get(label))
     if logy:
         ax.set_yscale("log")
@@ -80,4 +80,20 @@ def error_cdf(errors: dict, ax=None, xlabel: str = "horizontal error [m]"):
     ax.set_ylabel("fraction of epochs")
     ax.set_ylim(0, 1.02)
     ax.legend(loc="lower right")
+    return ax
+
+
+def example_problem_plot(problem, paths: dict | None = None, *, ax=None, xlim=None, ylim=None, n: int = 150):
+    """Contour of e(x) for optim.example_problem() with the beacons, the true position and optimizer
+    paths {label: (k, 2) array} (notebooks 03-06)."""
+    xlim, ylim = xlim or problem.xlim, ylim or problem.ylim
+    ax = contour_with_paths(problem.cost, xlim, ylim, paths, ax=ax, n=n)
+    ax.plot(*problem.beacons_m.T, "k^", ms=8, label="beacons $b_i$")
+    ax.plot(*problem.x_true_m, "k*", ms=12, label="true position")
+    ax.set_xlabel("$x_1$ [m]")
+    ax.set_ylabel("$x_2$ [m]")
+    ax.set_xlim(xlim)  # a diverging path must not zoom the picture out
+    ax.set_ylim(ylim)
+    ax.set_aspect("equal", adjustable="box")
+    ax.legend(loc="lower left", fontsize=8)
     return ax
