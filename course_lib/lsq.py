@@ -68,9 +68,11 @@ def solve(H, z, Sigma=None, *, rcond: float = 1e-12) -> LsqResult:
     U, s, Vt = np.linalg.svd(Hw, full_matrices=False)
     if s[0] == 0 or s[-1] <= rcond * s[0]:
         rank = int(np.sum(s > rcond * s[0])) if s[0] > 0 else 0
+        # a singular value at rounding level is zero: its digits differ between BLAS builds
+        exactly_singular = s[-1] <= np.finfo(float).eps * max(m, n) * s[0]
         raise RankDeficientError(
             f"H is rank deficient (rank {rank} < {n} unknowns; condition number "
-            f"{(s[0] / s[-1]) if s[-1] > 0 else np.inf:.3g}): the unknowns are not all observable")
+            f"{np.inf if exactly_singular else s[0] / s[-1]:.3g}): the unknowns are not all observable")
     x = Vt.T @ ((U.T @ zw) / s)
     Sigma_x = (Vt.T / s**2) @ Vt
     r = z - H @ x
