@@ -66,7 +66,8 @@ def lab(args: list[str]) -> int:
 def test(args: list[str]) -> int:
     py = setup()
     env = dict(os.environ)
-    env.setdefault("MPLBACKEND", "Agg")
+    # Notebook kernels started by nbval inherit this environment: they must keep their inline backend.
+    env.pop("MPLBACKEND", None)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     browser = ROOT / "tests" / "e2e" / "browser.py"
     if browser.exists():
