@@ -53,6 +53,12 @@ def _sym_psd(name: str, value, n: int) -> np.ndarray:
     return arr
 
 
+def _gate_mode(mode: str) -> str:
+    if mode not in ("reject", "inflate"):
+        raise ValueError(f"gate_mode must be 'reject' or 'inflate', got {mode!r}")
+    return mode
+
+
 def chi2_gate(probability: float, dof: int = 1) -> float:
     """Threshold g with P(chi^2_dof <= g) = probability: a normalized innovation y^2/S above g is
     rejected. chi2_gate(0.999) = 10.83 (a 3.3-sigma gate on one measurement)."""
@@ -90,17 +96,28 @@ class _GaussianFilter:
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
         return self.x, self.P
 
-    def _update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float | None = None):
+    def _update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float | None = None,
+                gate_mode: str = "reject"):
         """Kalman update with innovation y (m,), Jacobian H (m, n), noise R (m, m).
 
-        With `gate` g, components whose normalized innovation y_i^2 / S_ii exceeds g are left out
-        (chi-square test with one degree of freedom each, computed with the prior S).
+        With `gate` g, each component's normalized innovation y_i^2 / S_ii (chi-square with one
+        degree of freedom, from the prior S) is tested against g. gate_mode "reject": components
+        above g are left out. "inflate": their noise is scaled, R_ij <- R_ij sqrt(f_i f_j) with
+        f_i = max(1, y_i^2 / (g S_ii)), so they still count, with a weight that falls as the
+        innovation grows (a Huber-like robust update; hard rejection can lock a filter whose
+        prior is wrong out of the very measurements that would correct it).
         """
         PHT = self.P @ H.T
         S = H @ PHT + R
-        if gate is not None:
-            nis_i = y * y / np.diag(S)
-            keep = nis_i <= gate
+        if gate is not None and gate_mode == "inflate":
+            f = np.maximum(1.0, y * y / (gate * np.diag(S)))
+            self.accepted = f == 1.0
+            if not self.accepted.all():
+                d = np.sqrt(f)
+                R = R * d[:, None] * d[None, :]
+                S = H @ PHT + R
+        elif gate is not None:
+            keep = y * y <= gate * np.diag(S)      # y_i^2 / S_ii <= gate
             self.accepted = keep
             if not keep.all():
                 y, H, R, PHT = y[keep], H[keep], R[np.ix_(keep, keep)], PHT[:, keep]
@@ -113,16 +130,14 @@ class _GaussianFilter:
         else:
             self.accepted = np.ones(y.shape[0], bool)
         try:
-            L = np.linalg.cholesky(S)
+            np.linalg.cholesky(S)             # S must be positive definite: the gain divides by it
         except np.linalg.LinAlgError:
             raise ValueError("innovation covariance S = H P H^T + R is not positive definite "
                              f"(smallest eigenvalue {np.linalg.eigvalsh(0.5 * (S + S.T)).min():.3g}): "
                              "check that R is a covariance and P has not lost definiteness") from None
-        # K = P H^T S^-1, from the Cholesky factor S = L L^T (S is symmetric: K^T = S^-1 H P)
-        Linv_HP = np.linalg.solve(L, PHT.T)
-        K = np.linalg.solve(L.T, Linv_HP).T
-        w = np.linalg.solve(L, y)
-        self.nis = float(w @ w)
+        S_inv = np.linalg.inv(S)
+        K = PHT @ S_inv
+        self.nis = float(y @ S_inv @ y)
         self.x = self.x + K @ y
         I_KH = self._I - K @ H
         self.P = I_KH @ self.P @ I_KH.T + K @ R @ K.T
@@ -168,12 +183,14 @@ class KalmanFilter(_GaussianFilter):
             x = x + B @ u
         return self._predict(x, F, Q)
 
-    def update(self, z, H=None, R=None, gate: float | None = None):
+    def update(self, z, H=None, R=None, gate: float | None = None, gate_mode: str = "reject"):
         """y = z - H x^-, S = H P^- H^T + R, K = P^- H^T S^-1, x^+ = x^- + K y,
         P^+ = (I - K H) P^- (I - K H)^T + K R K^T. Returns (x, P).
 
         z (m,) measurement; H (m, n) and R (m, m) override the stored ones for this call.
-        gate: optional threshold on each component's y_i^2 / S_ii (see chi2_gate).
+        gate: optional threshold on each component's y_i^2 / S_ii (see chi2_gate); gate_mode
+        "reject" leaves the components above it out, "inflate" down-weights them. The components
+        kept are in `accepted`.
         """
         n = self.dim_x
         H = self.H if H is None else _matrix("H", H, (None, n))
@@ -184,7 +201,7 @@ class KalmanFilter(_GaussianFilter):
         R = self.R if R is None else _sym_psd("R", R, m)
         if R is None or R.shape != (m, m):
             raise ValueError(f"R must have shape ({m}, {m}) to match H, got {None if R is None else R.shape}")
-        return self._update(z - H @ self.x, H, R, gate)
+        return self._update(z - H @ self.x, H, R, gate, _gate_mode(gate_mode))
 
 
 class ExtendedKalmanFilter(_GaussianFilter):
@@ -219,12 +236,14 @@ class ExtendedKalmanFilter(_GaussianFilter):
         self.F = F
         return self._predict(x_new, F, Q)
 
-    def update(self, z, h, H=None, R=None, gate: float | None = None, residual=None):
+    def update(self, z, h, H=None, R=None, gate: float | None = None, gate_mode: str = "reject",
+               residual=None):
         """y = z - h(x^-) (or residual(z, h(x^-))), H = dh/dx at x^-, Joseph-form update.
 
         h: callable x -> z_hat (m,); if H is None, h must return (z_hat, H) (a model that gives its
         Jacobian with its prediction, as course_lib.gnss.pseudorange does). H: (m, n) matrix or
-        callable x -> (m, n). R: (m, m) (None: the stored R). Returns (x, P).
+        callable x -> (m, n). R: (m, m) (None: the stored R). gate, gate_mode: as
+        KalmanFilter.update. Returns (x, P).
         """
         n = self.dim_x
         out = h(self.x)
@@ -244,7 +263,7 @@ class ExtendedKalmanFilter(_GaussianFilter):
             raise ValueError(f"R must have shape ({m}, {m}) to match H, got {None if R is None else R.shape}")
         self.H = H
         y = z - z_hat if residual is None else as_vector("residual(z, h(x))", residual(z, z_hat), m)
-        return self._update(y, H, R, gate)
+        return self._update(y, H, R, gate, _gate_mode(gate_mode))
 
 
 # ---- Rauch-Tung-Striebel smoother ---------------------------------------------------------------
@@ -382,3 +401,300 @@ def gnss_process_model(dt_s: float, n_systems: int, accel_psd_ecef, bias_psd_m2p
     Q[0:6, 0:6] = white_acceleration_q(dt, S if S.ndim else np.full(3, float(S)))
     Q[6:, 6:] = clock_q(dt, bias_psd_m2ps, drift_psd_m2ps3, ns, isb_psd_m2ps)
     return F, Q
+
+
+# ---- the GNSS EKF of the course ------------------------------------------------------------------
+
+_STATUS = ("no fix", "init", "update", "predict", "reinit")
+
+
+@dataclass
+class GnssEkfResult:
+    """Per-epoch output of gnss_ekf (N epochs, state [p (3), v (3), b_1..b_ns, d], n = 7 + ns).
+
+    x (N, n), P (N, n, n): state and covariance after each epoch's update (NaN before the first fix)
+    status (N,): "no fix" (not initialised yet), "init" (first fix from WLS), "update" (at least
+        one measurement used), "predict" (none usable or all gated out), "reinit" (restarted from
+        WLS after the filter lost lock)
+    n_pr_used, n_pr_rejected, n_prr_used, n_prr_rejected (N,): measurements used / gated out
+    clock_reset (N,) bool: a receiver clock jump was detected and absorbed at that epoch
+    F, Q (N, n, n): transition and process noise that predicted epoch k from epoch k-1 (NaN where
+        the state was (re)initialised), what rts_smoother needs
+    systems (ns,): constellation codes of the clock biases, in state order; config: the settings.
+    """
+
+    t_s: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    status: np.ndarray
+    n_pr_used: np.ndarray
+    n_pr_rejected: np.ndarray
+    n_prr_used: np.ndarray
+    n_prr_rejected: np.ndarray
+    clock_reset: np.ndarray
+    F: np.ndarray
+    Q: np.ndarray
+    systems: np.ndarray
+    config: dict = field(default_factory=dict)
+
+    @property
+    def n_systems(self) -> int:
+        return int(self.systems.shape[0])
+
+    @property
+    def pos_ecef_m(self) -> np.ndarray:
+        return self.x[:, 0:3]
+
+    @property
+    def vel_ecef_mps(self) -> np.ndarray:
+        return self.x[:, 3:6]
+
+    @property
+    def clock_bias_m(self) -> np.ndarray:
+        return self.x[:, 6:6 + self.n_systems]
+
+    @property
+    def clock_drift_mps(self) -> np.ndarray:
+        return self.x[:, 6 + self.n_systems]
+
+    @property
+    def P_pos_ecef_m2(self) -> np.ndarray:
+        return self.P[:, 0:3, 0:3]
+
+    def smooth(self) -> "GnssEkfResult":
+        """Rauch-Tung-Striebel smoothing of this run (each stretch between (re)initialisations)."""
+        x, P = self.x.copy(), self.P.copy()
+        starts = np.flatnonzero(np.isin(self.status, ("init", "reinit")))
+        ends = np.append(starts[1:], self.x.shape[0])
+        for a, b in zip(starts, ends):
+            if b - a > 1:
+                sm = rts_smoother(self.x[a:b], self.P[a:b], self.F[a + 1:b], self.Q[a + 1:b])
+                x[a:b], P[a:b] = sm.x, sm.P
+        return GnssEkfResult(self.t_s, x, P, self.status, self.n_pr_used, self.n_pr_rejected,
+                             self.n_prr_used, self.n_prr_rejected, self.clock_reset, self.F, self.Q,
+                             self.systems, {**self.config, "smoothed": True})
+
+
+def _accel_psd_ecef(pos_ecef_m, psd_h: float, psd_v: float) -> np.ndarray:
+    """White-acceleration PSD given in ENU (horizontal, vertical) rotated to ECEF: R^T S_enu R."""
+    from .geodesy import ecef_to_lla, rot_enu_ecef
+
+    lla = ecef_to_lla(pos_ecef_m)
+    R = rot_enu_ecef(lla[0], lla[1])
+    return R.T @ np.diag([psd_h, psd_h, psd_v]) @ R
+
+
+GATINGS = (None, "reject", "inflate")
+
+
+def gnss_ekf(meas, *, use_doppler: bool = True, gating: str | None = "inflate",
+             gate_probability: float = 0.95,
+             accel_psd_h_m2ps3: float = 0.5, accel_psd_v_m2ps3: float = 0.1,
+             clock_bias_psd_m2ps: float = 1.0, clock_drift_psd_m2ps3: float = 1.0,
+             isb_psd_m2ps: float = 1e-4,
+             q_scale: float = 1.0, r_scale: float = 1.0,
+             clock_jump_m: float = 1000.0, reinit_after: int = 5,
+             init_sigma_vel_mps: float = 30.0, init_sigma_drift_mps: float = 100.0,
+             init_sigma_isb_m: float = 1e4, init_sigma_floor_m: float = 0.0) -> GnssEkfResult:
+    """The GNSS EKF of the course: pseudorange (and Doppler) updates on a constant-velocity model.
+
+    State (contract order) x = [p (ECEF m, 3), v (ECEF m/s, 3), b_1..b_ns (m), d (m/s)] with one
+    clock bias per constellation in `meas.systems` and one common clock drift.
+
+    Process model (gnss_process_model): p += v dt, b_s += d dt; Q from a white acceleration of PSD
+    accel_psd_h (East, North) and accel_psd_v (Up) [m^2/s^3] rotated to ECEF at the first fix, and
+    the clock model of clock_q (bias PSD S_b [m^2/s], drift PSD S_d [m^2/s^3], inter-system bias
+    PSD [m^2/s]); Q is multiplied by q_scale. Defaults: 0.5 m^2/s^3 horizontally (a velocity
+    random walk of 0.7 m/s per sqrt(s): a car in town), 0.1 vertically; S_b = S_d = 1, far above a
+    TCXO (S_b ~ 0.01, S_d ~ 0.04): a loose clock also suits phones, whose clocks wander.
+
+    Measurement models (course_lib.gnss): pseudorange h = r(p) + b_sys with the Sagnac term,
+    H = [J_pos, 0, e_sys, 0]; pseudorange rate h = (v_sat - v).u + Sagnac + d,
+    H = [J_pos, J_vel, 0, 1]. R = r_scale * diag(sigma_pr_m^2, sigma_prr_mps^2) from `meas`.
+    All pseudoranges and rates of an epoch form one update.
+
+    Robustness:
+      gating: each measurement's normalized innovation y_i^2 / S_ii is compared with the
+        chi-square quantile chi2_gate(gate_probability). "inflate" (default) scales the noise of
+        a measurement above the gate by y_i^2 / (g S_ii), so NLOS-biased pseudoranges count little
+        but a filter whose prior is off is still pulled back; "reject" leaves them out (the
+        classic chi-square gate); None uses everything as it is.
+      clock jumps: if the median pseudorange innovation of a constellation exceeds clock_jump_m,
+        that bias is moved by the median and its variance increased by its square before the update
+        (receivers steer their clock by whole milliseconds, 300 km).
+      if every pseudorange of `reinit_after` consecutive epochs is gated, the filter restarts from
+        WLS (status "reinit").
+    Initialisation: the first epoch that course_lib.gnss.wls_epoch can solve gives p, b and their
+    WLS covariance (position variances raised by init_sigma_floor_m^2); velocity and drift start
+    at 0 with init_sigma_vel_mps, init_sigma_drift_mps and the Doppler update of that epoch gives
+    them; a constellation absent at that epoch starts at the mean bias of the others with
+    init_sigma_isb_m.
+
+    Works on any GnssMeasurements (epochs with few or no satellites only predict). Derived and
+    compared with WLS in notebooks/09_kalman_filter.ipynb; the same filter runs in notebooks 13, 14.
+    """
+    from . import gnss
+
+    if not isinstance(meas, gnss.GnssMeasurements):
+        raise TypeError(f"meas must be a course_lib.gnss.GnssMeasurements, got {type(meas).__name__}")
+    if gating not in GATINGS:
+        raise ValueError(f"gating must be one of {GATINGS}, got {gating!r}")
+    q_scale, r_scale = positive("q_scale", q_scale), positive("r_scale", r_scale)
+    clock_jump_m = positive("clock_jump_m", clock_jump_m)
+    for name, v in (("accel_psd_h_m2ps3", accel_psd_h_m2ps3), ("accel_psd_v_m2ps3", accel_psd_v_m2ps3),
+                    ("init_sigma_vel_mps", init_sigma_vel_mps), ("init_sigma_drift_mps", init_sigma_drift_mps),
+                    ("init_sigma_isb_m", init_sigma_isb_m)):
+        positive(name, v)
+    if int(reinit_after) < 1:
+        raise ValueError(f"reinit_after must be at least 1 epoch, got {reinit_after!r}")
+    gate = chi2_gate(gate_probability) if gating is not None else None
+    t = meas.t_s
+    N = meas.n_epochs
+    if N > 1 and np.any(np.diff(t) <= 0):
+        k = int(np.argmax(np.diff(t) <= 0)) + 1
+        raise ValueError(f"meas.t_s must increase strictly; epoch {k} is at {t[k]!r} s after {t[k - 1]!r} s")
+    systems = meas.systems
+    ns = int(systems.shape[0])
+    if ns == 0:
+        raise ValueError("meas has no measurement rows: nothing to filter")
+    n = 7 + ns
+    i_b, i_d = 6 + np.arange(ns), 6 + ns
+    sys_idx = np.searchsorted(systems, meas.system)
+    ok_sv = np.all(np.isfinite(meas.pos_sv_ecef_m), axis=1)
+    ok_pr_all = np.isfinite(meas.pr_m) & ok_sv
+    ok_prr_all = (np.isfinite(meas.prr_mps) & ok_sv & np.all(np.isfinite(meas.vel_sv_ecef_mps), axis=1)
+                  if use_doppler else np.zeros(meas.n_rows, bool))
+    var_pr = r_scale * meas.sigma_pr_m ** 2
+    var_prr = r_scale * meas.sigma_prr_mps ** 2
+    pr, prr, pos_sv, vel_sv = meas.pr_m, meas.prr_mps, meas.pos_sv_ecef_m, meas.vel_sv_ecef_mps
+    rows_pr, rows_prr = np.flatnonzero(ok_pr_all), np.flatnonzero(ok_prr_all)
+    edges_pr = np.searchsorted(meas.epoch[rows_pr], np.arange(N + 1))     # rows of epoch k:
+    edges_prr = np.searchsorted(meas.epoch[rows_prr], np.arange(N + 1))   # edges[k]:edges[k+1]
+
+    X = np.full((N, n), np.nan)
+    PP = np.full((N, n, n), np.nan)
+    FF = np.full((N, n, n), np.nan)
+    QQ = np.full((N, n, n), np.nan)
+    status = np.full(N, "no fix", dtype=object)
+    counts = np.zeros((4, N), dtype=np.int64)
+    clock_reset = np.zeros(N, bool)
+    settings = dict(use_doppler=use_doppler, gating=gating, gate_probability=gate_probability,
+                    accel_psd_h_m2ps3=accel_psd_h_m2ps3, accel_psd_v_m2ps3=accel_psd_v_m2ps3,
+                    clock_bias_psd_m2ps=clock_bias_psd_m2ps, clock_drift_psd_m2ps3=clock_drift_psd_m2ps3,
+                    isb_psd_m2ps=isb_psd_m2ps, q_scale=q_scale, r_scale=r_scale,
+                    clock_jump_m=clock_jump_m, reinit_after=int(reinit_after),
+                    init_sigma_floor_m=init_sigma_floor_m)
+
+    def update(ekf, k, with_pr=True):
+        """One EKF update with the pseudoranges (if with_pr) and rates of epoch k; returns
+        (pseudoranges available, pseudoranges accepted)."""
+        x = ekf.x
+        r_pr = rows_pr[edges_pr[k]:edges_pr[k + 1]] if with_pr else rows_pr[:0]
+        r_prr = rows_prr[edges_prr[k]:edges_prr[k + 1]]
+        m1, m2 = r_pr.shape[0], r_prr.shape[0]
+        if m1 + m2 == 0:
+            return 0, 0
+        H = np.zeros((m1 + m2, n))
+        y = np.empty(m1 + m2)
+        if m1:
+            s_pr = sys_idx[r_pr]
+            rho, J = gnss.pseudorange(x[0:3], x[i_b][s_pr], pos_sv[r_pr])
+            y[:m1] = pr[r_pr] - rho
+            if np.abs(y[:m1]).max() > clock_jump_m:
+                for s in range(ns):             # a clock jump moves every pseudorange of the system
+                    sel = s_pr == s
+                    med = float(np.median(y[:m1][sel])) if sel.any() else 0.0
+                    if abs(med) > clock_jump_m:
+                        ekf.x[i_b[s]] += med
+                        ekf.P[i_b[s], i_b[s]] += med ** 2
+                        y[:m1][sel] -= med
+                        clock_reset[k] = True
+            H[:m1, 0:3] = J
+            H[np.arange(m1), i_b[s_pr]] = 1.0
+        if m2:
+            rate, Jp, Jv = gnss.pseudorange_rate(x[0:3], x[3:6], x[i_d], pos_sv[r_prr], vel_sv[r_prr])
+            y[m1:] = prr[r_prr] - rate
+            H[m1:, 0:3] = Jp
+            H[m1:, 3:6] = Jv
+            H[m1:, i_d] = 1.0
+        R = np.diag(np.concatenate([var_pr[r_pr], var_prr[r_prr]]))
+        ekf._update(y, H, R, gate, gating)
+        acc = ekf.accepted
+        n_pr_ok, n_prr_ok = int(acc[:m1].sum()), int(acc[m1:].sum())
+        counts[:, k] += (n_pr_ok, m1 - n_pr_ok, n_prr_ok, m2 - n_prr_ok)
+        return m1, n_pr_ok
+
+    ekf = None
+    S_acc = None
+    model_cache: dict = {}
+    n_lost = 0
+    for k in range(N):
+        if ekf is None or n_lost >= reinit_after:
+            init = _first_fix(meas, k, systems, init_sigma_vel_mps, init_sigma_drift_mps,
+                              init_sigma_isb_m, init_sigma_floor_m)
+            if init is not None:
+                status[k] = "init" if ekf is None else "reinit"
+                ekf = ExtendedKalmanFilter(*init)
+                S_acc = _accel_psd_ecef(ekf.x[0:3], accel_psd_h_m2ps3, accel_psd_v_m2ps3)
+                model_cache.clear()
+                n_lost = 0
+                update(ekf, k, with_pr=False)    # the pseudoranges are in the WLS fix already
+                X[k], PP[k] = ekf.x, ekf.P
+                continue
+            if ekf is None:
+                continue
+        _gnss_predict(ekf, t[k] - t[k - 1], model_cache, ns, S_acc, settings, q_scale, FF, QQ, k)
+        m_pr, m_pr_ok = update(ekf, k)
+        status[k] = "update" if counts[0, k] + counts[2, k] else "predict"
+        n_lost = n_lost + 1 if (m_pr and not m_pr_ok) else 0
+        X[k], PP[k] = ekf.x, ekf.P
+
+    return GnssEkfResult(t_s=t.copy(), x=X, P=PP, status=status.astype(str), n_pr_used=counts[0],
+                         n_pr_rejected=counts[1], n_prr_used=counts[2], n_prr_rejected=counts[3],
+                         clock_reset=clock_reset, F=FF, Q=QQ, systems=systems.copy(), config=settings)
+
+
+def _gnss_predict(ekf, dt, cache, ns, S_acc, settings, q_scale, FF, QQ, k):
+    """Predict with the constant-velocity + clock model (F, Q cached per dt: 1 Hz data reuse one)."""
+    key = round(float(dt), 9)
+    if key not in cache:
+        F, Q = gnss_process_model(dt, ns, S_acc, settings["clock_bias_psd_m2ps"],
+                                  settings["clock_drift_psd_m2ps3"], settings["isb_psd_m2ps"])
+        cache[key] = (F, q_scale * Q)
+    F, Q = cache[key]
+    FF[k], QQ[k] = F, Q
+    return ekf._predict(F @ ekf.x, F, Q)
+
+
+def _first_fix(meas, k, systems, sigma_vel, sigma_drift, sigma_isb, sigma_floor):
+    """(x0, P0) at epoch k from course_lib.gnss.wls_epoch, or None when epoch k is not solvable.
+
+    Position and the biases of the constellations seen come with the WLS covariance (position
+    variances raised by sigma_floor^2); a constellation not seen starts at the mean of the others
+    with sigma_isb; velocity and drift start at 0 with sigma_vel, sigma_drift (the Doppler update
+    of the same epoch then gives them).
+    """
+    from . import gnss
+
+    ns = systems.shape[0]
+    n = 7 + ns
+    sl = meas.rows_of(k)
+    if np.count_nonzero(np.isfinite(meas.pr_m[sl])) < 4:
+        return None                                 # cannot be solvable: skip the WLS attempt
+    try:
+        fix = gnss.wls_epoch(meas, k)
+    except gnss.GnssEpochError:
+        return None
+    x0 = np.zeros(n)
+    P0 = np.zeros((n, n))
+    seen = 6 + np.searchsorted(systems, fix.systems)
+    idx = np.r_[0:3, seen]
+    x0[idx] = fix.x
+    P0[np.ix_(idx, idx)] = fix.Sigma_x
+    missing = np.setdiff1d(6 + np.arange(ns), seen)
+    x0[missing] = np.mean(fix.x[3:])
+    P0[missing, missing] = sigma_isb ** 2
+    P0[0:3, 0:3] += np.eye(3) * sigma_floor ** 2
+    P0[3:6, 3:6] = np.eye(3) * sigma_vel ** 2
+    P0[6 + ns, 6 + ns] = sigma_drift ** 2
+    return x0, P0

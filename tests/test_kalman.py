@@ -365,3 +365,227 @@ def test_bad_input_messages():
         kalman.rts_smoother(np.zeros((3, 2)), np.zeros((2, 2, 2)), I2, I2)
     with pytest.raises(ValueError, match="F must have shape"):
         kalman.rts_smoother(np.zeros((3, 2)), np.array([I2] * 3), np.eye(3), I2)
+
+
+# ---- the GNSS EKF ---------------------------------------------------------------------------------
+
+from course_lib import geodesy, gnss  # noqa: E402
+
+ORIGIN_LLA = (22.3, 114.2, 10.0)
+
+
+def synthetic_meas(seed=0, n_epochs=60, n_sv=8, speed_mps=(5.0, 3.0, 0.0), sigma_pr_m=1.0,
+                   sigma_prr_mps=0.05, systems=None, drift_mps=50.0, bias0_m=3.0e4, isb_m=15.0):
+    """Hand-built measurements: a receiver moving at constant ENU velocity, satellites fixed in
+    ECEF at GNSS-orbit radius spread over the sky, clock bias + drift, white noise, consistent
+    with course_lib.gnss's models (so the EKF's only errors are the noise)."""
+    rng = np.random.default_rng(seed)
+    systems = np.zeros(n_sv, int) if systems is None else np.asarray(systems)
+    t = np.arange(n_epochs, dtype=float)
+    p0 = geodesy.lla_to_ecef(np.array(ORIGIN_LLA))
+    v = geodesy.enu_to_ecef_vector(np.array(speed_mps, float), ORIGIN_LLA)
+    pos = p0 + t[:, None] * v
+    az = np.linspace(0, 2 * np.pi, n_sv, endpoint=False) + 0.3
+    el = np.radians(np.linspace(20, 80, n_sv))
+    dirs_enu = np.stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)], axis=1)
+    sv_pos = p0 + 2.0e7 * geodesy.enu_to_ecef_vector(dirs_enu, ORIGIN_LLA)
+    epoch = np.repeat(np.arange(n_epochs), n_sv)
+    P_sv = np.tile(sv_pos, (n_epochs, 1))
+    V_sv = np.zeros_like(P_sv)
+    sys_rows = np.tile(systems, n_epochs)
+    bias = bias0_m + drift_mps * t
+    bias_rows = bias[epoch] + isb_m * sys_rows
+    rho, _ = gnss.pseudorange(pos[epoch], bias_rows, P_sv)
+    rate, _, _ = gnss.pseudorange_rate(pos[epoch], np.broadcast_to(v, P_sv.shape), np.full(epoch.size, drift_mps), P_sv, V_sv)
+    K = epoch.size
+    truth_bias = np.stack([bias + isb_m * s for s in np.unique(systems)], axis=1)
+    return gnss.GnssMeasurements(
+        t_s=t, epoch=epoch, sv=np.array([f"G{i:02d}" for i in range(n_sv)] * n_epochs), system=sys_rows,
+        pos_sv_ecef_m=P_sv, vel_sv_ecef_mps=V_sv, pr_m=rho + sigma_pr_m * rng.standard_normal(K),
+        prr_mps=rate + sigma_prr_mps * rng.standard_normal(K), sigma_pr_m=np.full(K, sigma_pr_m),
+        sigma_prr_mps=np.full(K, sigma_prr_mps), cn0_dbhz=np.full(K, 45.0), el_deg=np.tile(np.degrees(el), n_epochs),
+        az_deg=np.tile(np.degrees(az), n_epochs), truth_pos_ecef_m=pos,
+        truth_vel_ecef_mps=np.broadcast_to(v, pos.shape).copy(), truth_clock_bias_m=truth_bias,
+        truth_clock_drift_mps=np.full(n_epochs, drift_mps))
+
+
+def test_gnss_ekf_matches_filterpy_ekf_on_the_same_measurements():
+    """The GNSS EKF without gating is an EKF: filterpy's EKF, given the same F, Q (recorded by the
+    run), x0, P0 and the gnss models as h(x), must give the same states to rounding."""
+    meas = synthetic_meas(seed=1, n_epochs=30, systems=[0, 0, 0, 0, 1, 1, 1, 1])
+    res = kalman.gnss_ekf(meas, gating=None)
+    assert res.status[0] == "init" and np.all(res.status[1:] == "update")
+    n, ns = res.x.shape[1], res.n_systems
+    fix = gnss.wls_epoch(meas, 0)
+    ref = FpEKF(dim_x=n, dim_z=1)
+    x0 = np.zeros(n)
+    x0[[0, 1, 2, 6, 7]] = fix.x
+    P0 = np.diag([0, 0, 0, 30.0**2, 30.0**2, 30.0**2, 0, 0, 100.0**2])
+    P0[np.ix_([0, 1, 2, 6, 7], [0, 1, 2, 6, 7])] = fix.Sigma_x
+    ref.x, ref.P = x0.reshape(-1, 1), P0
+
+    def hx_and_H(x, k, with_pr=True):
+        x = x.ravel()
+        sl = meas.rows_of(k)
+        sys_i = meas.system[sl]
+        rho, J = gnss.pseudorange(x[:3], x[6 + sys_i], meas.pos_sv_ecef_m[sl])
+        rate, Jp, Jv = gnss.pseudorange_rate(x[:3], x[3:6], x[6 + ns], meas.pos_sv_ecef_m[sl], meas.vel_sv_ecef_mps[sl])
+        Hp = np.zeros((rho.size, n))
+        Hp[:, :3], Hp[np.arange(rho.size), 6 + sys_i] = J, 1.0
+        Hd = np.zeros((rate.size, n))
+        Hd[:, :3], Hd[:, 3:6], Hd[:, 6 + ns] = Jp, Jv, 1.0
+        z = np.concatenate([meas.pr_m[sl], meas.prr_mps[sl]]) if with_pr else meas.prr_mps[sl]
+        R = np.diag(np.concatenate([meas.sigma_pr_m[sl] ** 2, meas.sigma_prr_mps[sl] ** 2]) if with_pr
+                    else meas.sigma_prr_mps[sl] ** 2)
+        h = np.concatenate([rho, rate]) if with_pr else rate
+        H = np.vstack([Hp, Hd]) if with_pr else Hd
+        return z, h, H, R
+
+    z, _, _, R = hx_and_H(ref.x, 0, with_pr=False)       # epoch 0: WLS fix + Doppler update
+    ref.update(z.reshape(-1, 1), lambda x: hx_and_H(x, 0, False)[2], lambda x: hx_and_H(x, 0, False)[1].reshape(-1, 1), R=R)
+    np.testing.assert_allclose(res.x[0], ref.x.ravel(), rtol=0, atol=1e-6)
+    for k in range(1, meas.n_epochs):
+        ref.F, ref.Q = res.F[k], res.Q[k]
+        ref.predict()
+        z, _, _, R = hx_and_H(ref.x, k)
+        ref.update(z.reshape(-1, 1), lambda x: hx_and_H(x, k)[2], lambda x: hx_and_H(x, k)[1].reshape(-1, 1), R=R)
+        # positions ~6e6 m, clock ~3e4 m: 1e-6 m is 1e-13 relative
+        np.testing.assert_allclose(res.x[k], ref.x.ravel(), rtol=0, atol=1e-6, err_msg=f"epoch {k}")
+        np.testing.assert_allclose(res.P[k], ref.P, rtol=1e-9, atol=1e-9, err_msg=f"epoch {k}")
+
+
+def test_gnss_ekf_converges_on_clean_measurements():
+    meas = synthetic_meas(seed=2, n_epochs=120, sigma_pr_m=2.0)
+    res = kalman.gnss_ekf(meas)
+    err = np.linalg.norm(res.pos_ecef_m - meas.truth_pos_ecef_m, axis=1)
+    wls = gnss.wls(meas)
+    err_wls = np.linalg.norm(wls.pos_ecef_m - meas.truth_pos_ecef_m, axis=1)
+    # after a minute of averaging the filter is several times better than single-epoch WLS
+    assert err[60:].mean() < 0.5 * err_wls[60:].mean(), (err[60:].mean(), err_wls[60:].mean())
+    # Doppler noise 0.05 m/s on 8 satellites: velocity and drift to a few cm/s (DOP ~ 2-3)
+    v_err = np.linalg.norm(res.vel_ecef_mps[5:] - meas.truth_vel_ecef_mps[5:], axis=1)
+    assert v_err.mean() < 0.15 and v_err.max() < 0.6, (v_err.mean(), v_err.max())
+    assert np.abs(res.clock_drift_mps[5:] - 50.0).max() < 0.3
+    # the covariance is consistent: normalized position errors ~ chi^2 with 3 dof (mean 3)
+    e = res.pos_ecef_m[20:] - meas.truth_pos_ecef_m[20:]
+    nees = np.einsum("ki,kij,kj->k", e, np.linalg.inv(res.P_pos_ecef_m2[20:]), e)
+    assert 1.0 < nees.mean() < 6.0, nees.mean()
+
+
+def test_gnss_ekf_absorbs_a_millisecond_clock_jump():
+    meas = synthetic_meas(seed=3, n_epochs=60)
+    jumped = meas.copy()
+    jumped.pr_m[jumped.epoch >= 30] += 1e-3 * gnss.C_MPS          # receiver clock steered by 1 ms
+    a, b = kalman.gnss_ekf(meas), kalman.gnss_ekf(jumped)
+    assert b.clock_reset.tolist() == [k == 30 for k in range(60)]
+    assert not a.clock_reset.any()
+    np.testing.assert_array_equal(b.x[:30], a.x[:30])
+    # after the jump the bias is back within metres and the position hardly notices
+    np.testing.assert_allclose(b.clock_bias_m[31:, 0] - 1e-3 * gnss.C_MPS, a.clock_bias_m[31:, 0], atol=2.0)
+    assert np.abs(b.pos_ecef_m[30:] - a.pos_ecef_m[30:]).max() < 1.0
+    assert np.all(b.status[1:] == "update")
+
+
+def test_gnss_ekf_keeps_going_with_too_few_satellites_for_wls():
+    meas = synthetic_meas(seed=4, n_epochs=80)
+    keep = ~((meas.epoch >= 30) & (meas.epoch < 60) & (np.char.find(meas.sv, "G0") == 0)
+             & np.isin(meas.sv, ["G00", "G01", "G02", "G03", "G04", "G05"]))   # 2 satellites left
+    few = meas.select_rows(keep)
+    wls = gnss.wls(few)
+    assert not wls.ok[30:60].any()                                  # WLS cannot solve these epochs
+    res = kalman.gnss_ekf(few)
+    assert np.all(res.status[30:60] == "update")
+    err = np.linalg.norm(res.pos_ecef_m - meas.truth_pos_ecef_m, axis=1)
+    assert err[30:60].max() < 10.0, err[30:60].max()
+    # an epoch with no rows at all only predicts
+    empty = meas.select_rows(meas.epoch != 40)
+    res = kalman.gnss_ekf(empty)
+    assert res.status[40] == "predict" and res.status[41] == "update"
+
+
+def test_gnss_ekf_waits_for_a_solvable_epoch_and_skips_nan():
+    meas = synthetic_meas(seed=5, n_epochs=40)
+    meas.pr_m[meas.epoch < 3] = np.nan                  # no pseudorange at first: no fix yet
+    meas.prr_mps[meas.epoch == 10] = np.nan             # a missing Doppler is just not used
+    res = kalman.gnss_ekf(meas)
+    assert res.status[:3].tolist() == ["no fix"] * 3 and res.status[3] == "init"
+    assert np.all(np.isnan(res.x[:3]))
+    assert res.n_prr_used[10] == 0 and res.n_pr_used[10] == 8
+    none = kalman.gnss_ekf(meas.select_epochs(0, 3))
+    assert np.all(none.status == "no fix") and np.all(np.isnan(none.pos_ecef_m))
+
+
+def test_gnss_ekf_constellation_missing_at_the_first_fix():
+    meas = synthetic_meas(seed=6, n_epochs=60, n_sv=10, systems=[0] * 6 + [1] * 4)
+    late = meas.select_rows(~((meas.system == 1) & (meas.epoch < 10)))   # BeiDou appears at t = 10 s
+    res = kalman.gnss_ekf(late)
+    err = np.linalg.norm(res.pos_ecef_m - meas.truth_pos_ecef_m, axis=1)
+    assert err.max() < 10.0
+    np.testing.assert_allclose(res.clock_bias_m[30:, 1] - res.clock_bias_m[30:, 0], 15.0, atol=3.0)
+
+
+def test_gnss_ekf_smoother_is_more_certain():
+    meas = synthetic_meas(seed=7, n_epochs=50, sigma_pr_m=3.0)
+    res = kalman.gnss_ekf(meas)
+    sm = res.smooth()
+    tr_f = np.trace(res.P_pos_ecef_m2, axis1=1, axis2=2)
+    tr_s = np.trace(sm.P_pos_ecef_m2, axis1=1, axis2=2)
+    assert np.all(tr_s <= tr_f + 1e-9) and tr_s[0] < 0.5 * tr_f[0]
+    np.testing.assert_array_equal(sm.x[-1], res.x[-1])
+    e_f = np.linalg.norm(res.pos_ecef_m - meas.truth_pos_ecef_m, axis=1).mean()
+    e_s = np.linalg.norm(sm.pos_ecef_m - meas.truth_pos_ecef_m, axis=1).mean()
+    assert e_s < e_f
+
+
+def test_gnss_ekf_bad_input():
+    meas = synthetic_meas(n_epochs=5)
+    with pytest.raises(TypeError, match="GnssMeasurements"):
+        kalman.gnss_ekf({"pr_m": [1.0]})
+    with pytest.raises(ValueError, match="gating must be one of"):
+        kalman.gnss_ekf(meas, gating="chi2")
+    with pytest.raises(ValueError, match="q_scale must be a positive number"):
+        kalman.gnss_ekf(meas, q_scale=0.0)
+    with pytest.raises(ValueError, match="accel_psd_h_m2ps3 must be a positive number"):
+        kalman.gnss_ekf(meas, accel_psd_h_m2ps3=np.nan)
+    with pytest.raises(ValueError, match="gate probability must lie in"):
+        kalman.gnss_ekf(meas, gate_probability=1.0)
+    bad_t = meas.copy()
+    bad_t.t_s[3] = bad_t.t_s[2]
+    with pytest.raises(ValueError, match="t_s must increase strictly; epoch 3"):
+        kalman.gnss_ekf(bad_t)
+    with pytest.raises(ValueError, match="no measurement rows"):
+        kalman.gnss_ekf(meas.select_rows(np.zeros(meas.n_rows, bool)))
+
+
+# ---- acceptance: the EKF with Doppler beats per-epoch WLS in the urban canyon ----------------------
+
+def _wls_vs_ekf(seed):
+    from course_lib import scenarios
+
+    meas = scenarios.urban_canyon(seed=seed).meas
+    e_wls = gnss.horizontal_errors_m(gnss.wls(meas).pos_ecef_m, meas.truth_pos_ecef_m)
+    e_ekf = gnss.horizontal_errors_m(kalman.gnss_ekf(meas, use_doppler=True).pos_ecef_m, meas.truth_pos_ecef_m)
+    return gnss.error_stats(e_wls), gnss.error_stats(e_ekf)
+
+
+def _line(seed, w, e):
+    return (f"seed {seed:5d}  WLS mean {w['mean_m']:6.2f} max {w['max_m']:7.1f} m | "
+            f"EKF mean {e['mean_m']:6.2f} max {e['max_m']:7.1f} m")
+
+
+def test_ekf_beats_wls_on_the_default_urban_canyon():
+    w, e = _wls_vs_ekf(2021)
+    print("\n" + _line(2021, w, e))
+    assert e["availability"] == 1.0
+    assert e["mean_m"] < w["mean_m"] and e["max_m"] < w["max_m"]
+
+
+def test_ekf_beats_wls_on_other_seeds():
+    wins, lines = 0, []
+    for seed in range(1, 11):
+        w, e = _wls_vs_ekf(seed)
+        win = e["mean_m"] < w["mean_m"] and e["max_m"] < w["max_m"]
+        wins += win
+        lines.append(_line(seed, w, e) + ("" if win else "  <- WLS not beaten"))
+    print("\n" + "\n".join(lines) + f"\nEKF beats WLS in mean and max on {wins} of 10 seeds")
+    assert wins >= 9
