@@ -186,6 +186,12 @@ class DriveProfile:
         psi = self.yaw0_rad + np.where(j >= 0, before[jj], 0.0) + d * r
         return psi, d * dr / self.turn_s
 
+    def breaks(self) -> np.ndarray:
+        """Times where a ramp or bump starts or ends (the profile's derivatives jump there) [s]."""
+        width = self.turn_s + 2 * self.slow_s
+        return np.sort(np.concatenate([[self.start_s], self.turn_t_s - 0.5 * width, self.turn_t_s + 0.5 * width,
+                                       self.turn_t_s - 0.5 * self.turn_s, self.turn_t_s + 0.5 * self.turn_s]))
+
     def rates(self, t):
         """[vE, vN, speed] (len(t), 3): the integrand of position and distance."""
         v, _ = self.speed(t)
@@ -196,20 +202,24 @@ class DriveProfile:
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(10)
 
 
-def _integrate(rate_fn: Callable, t: np.ndarray, knot_s: float = 0.5) -> np.ndarray:
-    """integral_0^t rate(tau) dtau for each t, by 10-point Gauss-Legendre on a fixed knot grid.
+def _integrate(rate_fn: Callable, t: np.ndarray, knot_s: float = 0.5, breaks=()) -> np.ndarray:
+    """integral_0^t rate(tau) dtau for each t, by 10-point Gauss-Legendre between fixed knots.
 
-    The knots do not depend on the sampling of t, so any sampling rate gives the same path.
+    The knots (a regular grid plus the `breaks`, where the integrand's derivatives jump) do not
+    depend on the sampling of t, so any sampling rate gives the same path; the integrand is smooth
+    between knots, so each piece is integrated to rounding.
     """
-    n_knots = int(np.ceil(t.max() / knot_s)) + 1
-    a = np.arange(n_knots) * knot_s
-    # integral over each knot interval [a_k, a_k + knot_s]
-    nodes = a[:, None] + 0.5 * knot_s * (_GL_X[None, :] + 1.0)
-    vals = rate_fn(nodes.ravel()).reshape(n_knots, _GL_X.size, -1)
-    per = 0.5 * knot_s * np.einsum("j,kjd->kd", _GL_W, vals)
+    t_max = float(t.max())
+    grid = np.arange(int(np.ceil(t_max / knot_s)) + 1) * knot_s
+    br = np.asarray(breaks, dtype=float)
+    a = np.unique(np.concatenate([grid, br[(br > 0) & (br < grid[-1])]]))
+    h_k = np.diff(a)
+    nodes = a[:-1, None] + 0.5 * h_k[:, None] * (_GL_X[None, :] + 1.0)
+    vals = rate_fn(nodes.ravel()).reshape(h_k.size, _GL_X.size, -1)
+    per = 0.5 * h_k[:, None] * np.einsum("j,kjd->kd", _GL_W, vals)
     cum = np.vstack([np.zeros((1, per.shape[1])), np.cumsum(per, axis=0)])
-    k = np.minimum((t // knot_s).astype(int), n_knots - 1)
-    lo = k * knot_s
+    k = np.clip(np.searchsorted(a, t, side="right") - 1, 0, a.size - 1)
+    lo = a[k]
     h = t - lo
     nodes = lo[:, None] + 0.5 * h[:, None] * (_GL_X[None, :] + 1.0)
     vals = rate_fn(nodes.ravel()).reshape(t.size, _GL_X.size, -1)
@@ -232,7 +242,7 @@ def drive_trajectory(duration_s: float = 600.0, rate_hz: float = 1.0, seed: int 
     psi, dpsi = prof.heading(t)
     c, s = np.cos(psi), np.sin(psi)
     z = np.zeros_like(t)
-    integ = _integrate(prof.rates, t)
+    integ = _integrate(prof.rates, t, breaks=prof.breaks())
     pos = np.stack([integ[:, 0], integ[:, 1], z], axis=1)
     vel = np.stack([v * c, v * s, z], axis=1)
     acc = np.stack([dv * c - v * dpsi * s, dv * s + v * dpsi * c, z], axis=1)
