@@ -4,6 +4,8 @@
     python3 course.py lab     set up .venv from environment.txt, open JupyterLab at the first notebook
     python3 course.py test    set up the same .venv, then run every test (library, notebooks, grading, browser)
 
+    python3 course.py grade ...   instructors: grade an assignment with nbgrader (README, "For instructors")
+
 Extra arguments after `test` go to pytest (e.g. `python3 course.py test tests/test_optim.py -x`).
 """
 from __future__ import annotations
@@ -78,15 +80,21 @@ def test(args: list[str]) -> int:
     return subprocess.call([str(py), "-m", "pytest", *args], cwd=ROOT, env=env)
 
 
+def grade(args: list[str]) -> int:
+    """Instructor grading with nbgrader (tools/grade.py: release, collect, autograde, export)."""
+    py = setup()
+    return subprocess.call([str(py), str(ROOT / "tools" / "grade.py"), *args], cwd=ROOT)
+
+
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] not in ("lab", "test", "setup"):
+    if not argv or argv[0] not in ("lab", "test", "setup", "grade"):
         print(__doc__)
         return 2
     command, rest = argv[0], argv[1:]
     if command == "setup":
         setup()
         return 0
-    return {"lab": lab, "test": test}[command](rest)
+    return {"lab": lab, "test": test, "grade": grade}[command](rest)
 
 
 if __name__ == "__main__":
