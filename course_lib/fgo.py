@@ -274,6 +274,15 @@ def _whiteners(Sigma, F: int, q: int, name: str) -> np.ndarray:
 
 
 _PROCESS_CACHE: dict = {}
+_TRIU: dict = {}
+
+
+def _triu(m: int):
+    if m not in _TRIU:
+        _TRIU[m] = np.triu_indices(m)
+    return _TRIU[m]
+_DENSE_MAX = 400_000
+"""Graphs with m * n at most this get a dense Jacobian (sliding windows); larger ones CSR."""
 
 
 def _eval_pseudorange(x, cols, data):
@@ -581,8 +590,9 @@ class FactorGraph:
         G = FactorGraph(last - first + 1, self.layout)
         lo, hi = first * self.nx, (last + 1) * self.nx
         for k in self.kinds:
-            cmin = k.cols[::k.dim, 0]
-            cmax = k.cols[::k.dim, -1]
+            if getattr(k, "_span", None) is None:
+                k._span = (k.cols[::k.dim, 0], k.cols[::k.dim, -1])
+            cmin, cmax = k._span
             mask = (cmin >= lo) & (cmax < hi)
             if touching_first_only:
                 mask &= cmin < lo + self.nx
@@ -615,7 +625,7 @@ class FactorGraph:
             m = k.cols.shape[1]
             indptr.append(off + m * np.arange(1, k.n_rows + 1, dtype=np.int64))
             off += m * k.n_rows
-            pa, pb = np.triu_indices(m)
+            pa, pb = _triu(m)
             k._pa, k._pb = pa, pb
             # rows with the same columns (one epoch's satellites) are summed before scattering
             change = np.any(k.cols[1:] != k.cols[:-1], axis=1)
@@ -628,6 +638,7 @@ class FactorGraph:
             k._band = ((self.u + cg[:, pa] - cg[:, pb]) * self.n + cg[:, pb]).ravel()
         self._indptr = np.concatenate(indptr)
         self._indices = np.concatenate([k.cols.ravel() for k in self.kinds])
+        self._rows_of_nz = np.repeat(np.arange(self.m), np.diff(self._indptr))
         # J^T J of unweighted linear kinds is constant: accumulate it once
         self._ab_const = np.zeros(nb)
         for k in self.kinds:
@@ -670,7 +681,11 @@ class FactorGraph:
         for k, (_, v) in zip(self.kinds, ev):
             vals.append(v if k.sqrt_w is None else v * k.sqrt_w[:, None])
         data = np.concatenate([v.ravel() for v in vals])
-        J = sp.csr_matrix((data, self._indices, self._indptr), shape=(self.m, self.n))
+        if self.m * self.n <= _DENSE_MAX:  # small graphs (sliding windows): dense J is cheaper to build
+            J = np.zeros((self.m, self.n))
+            J[self._rows_of_nz, self._indices] = data
+        else:
+            J = sp.csr_matrix((data, self._indices, self._indptr), shape=(self.m, self.n))
         self._last_J, self._last_vals = J, vals
         return J
 
@@ -683,7 +698,7 @@ class FactorGraph:
                 if not k._const:
                     ab += np.bincount(k._band, k._products(v).ravel(), minlength=nb)
             return ab.reshape(self.u + 1, self.n)
-        A = (J.T @ J).tocoo()  # any other J of this graph's pattern
+        A = sp.coo_matrix(J.T @ J)  # any other J of this graph's pattern
         keep = A.col >= A.row
         ab = np.zeros((self.u + 1, self.n))
         ab[self.u + A.row[keep] - A.col[keep], A.col[keep]] = A.data[keep]
@@ -928,16 +943,16 @@ class GnssFgoConfig:
 
     motion: str | None = "cv"
     use_doppler: bool = True
-    accel_psd_enu_m2ps3: tuple = (1.0, 1.0, 0.1)
+    accel_psd_enu_m2ps3: tuple = (0.5, 0.5, 0.1)
     clock: bool = True
     bias_psd_m2ps: float = 1.0
-    drift_psd_m2ps3: float = 0.1
+    drift_psd_m2ps3: float = 1.0
     isb_psd_m2ps: float = 1e-4
     loss: str | None = None
     loss_k: float | None = None
     robust_doppler: bool = False
     sigma_vel_mps: float = 0.3
-    clock_jump_m: float = 1e4
+    clock_jump_m: float = 1000.0
 
     def __post_init__(self):
         if self.motion not in ("cv", "doppler_velocity", None):
@@ -967,14 +982,19 @@ def _accel_psd_ecef(config: GnssFgoConfig, pos_ecef_m) -> np.ndarray:
 
 
 def _fill_nan(t, v):
-    """Linear interpolation over the NaN rows of v (N, k) in time t; constant beyond the ends."""
+    """Linear interpolation in time t over the NaN entries of each column of v (N, k), constant
+    beyond the ends; a column without any value copies the first column that has values."""
     v = np.array(v, dtype=float, copy=True)
-    ok = np.all(np.isfinite(v), axis=1)
+    ok = np.isfinite(v)
     if not ok.any():
         return None
-    if not ok.all():
-        for j in range(v.shape[1]):
-            v[~ok, j] = np.interp(t[~ok], t[ok], v[ok, j])
+    for j in range(v.shape[1]):
+        if ok[:, j].any() and not ok[:, j].all():
+            v[~ok[:, j], j] = np.interp(t[~ok[:, j]], t[ok[:, j]], v[ok[:, j], j])
+    donor = int(np.argmax(ok.any(axis=0)))
+    for j in range(v.shape[1]):
+        if not ok[:, j].any():
+            v[:, j] = v[:, donor]
     return v
 
 
@@ -990,9 +1010,9 @@ def initial_states(meas: gnss.GnssMeasurements, layout: StateLayout) -> np.ndarr
     pos = bias = None
     try:
         w = gnss.wls(meas)
-        pos = _fill_nan(t, w.pos_ecef_m)
+        pos = _fill_nan(t, np.where(w.ok[:, None], w.pos_ecef_m, np.nan))
         b = np.asarray(w.clock_bias_m, dtype=float).reshape(N, -1)
-        bias = _fill_nan(t, b) if b.shape[1] == layout.n_sys else None
+        bias = _fill_nan(t, np.where(w.ok[:, None], b, np.nan)) if b.shape[1] == layout.n_sys else None
     except (AttributeError, ValueError, np.linalg.LinAlgError):
         pass
     if pos is None:
@@ -1146,7 +1166,8 @@ def _marginalize_oldest(G_full: FactorGraph, first: int, x2: np.ndarray, prior):
     x = x2.ravel()
     if G.robust:
         G.update_weights(x)
-    J = G.jacobian(x).toarray()
+    J = G.jacobian(x)
+    J = J.toarray() if sp.issparse(J) else J
     r = G.residual(x)
     H, g = J.T @ J, J.T @ r
     Hoo, Hon, Hnn = H[:nx, :nx], H[:nx, nx:], H[nx:, nx:]
@@ -1162,7 +1183,7 @@ def _marginalize_oldest(G_full: FactorGraph, first: int, x2: np.ndarray, prior):
 
 def sliding_window(meas: gnss.GnssMeasurements, window: int, config: GnssFgoConfig | None = None, *,
                    method: str = "gn", max_iter: int = 20, x0=None, marginalize: bool = True,
-                   prior=None) -> SlidingWindowResult:
+                   prior=None, rtol: float = 1e-7) -> SlidingWindowResult:
     """Causal sliding-window FGO: at each epoch k solve the graph of epochs k-window+1 .. k.
 
     The factors are those of the batch graph (build_gnss_graph), cut to the window. Warm start:
@@ -1175,6 +1196,7 @@ def sliding_window(meas: gnss.GnssMeasurements, window: int, config: GnssFgoConf
     window covering all epochs is the batch solution. The price: the marginalized factors keep
     the linearization of the moment they left (no later relinearization, as in any filter).
     max_iter=1: one GN step per window (the EKF-like estimate).
+    rtol: relative cost decrease that ends the iterations of one window.
     prior: optional (mean (nx,), Sigma (nx, nx)) on the first epoch, like an EKF's x0, P0 (needed
     when the first window alone does not observe every state, e.g. window 1 without Doppler).
     """
@@ -1217,7 +1239,7 @@ def sliding_window(meas: gnss.GnssMeasurements, window: int, config: GnssFgoConf
             unseen = ~np.isin(np.asarray(layout.systems), meas.system[rows])
             if unseen.any():
                 G.add_prior(0, bias_idx[unseen], Xw[0, bias_idx[unseen]], 1e6, name="weak clock prior")
-        res = solve(G, Xw, method=method, max_iter=max_iter)
+        res = solve(G, Xw, method=method, max_iter=max_iter, rtol=rtol)
         Xw = res.x.copy()
         out[k], Sig[k], iters[k], last = Xw[-1], res.Sigma_newest, res.iterations, res
     lagged[start:] = Xw

@@ -171,7 +171,8 @@ def test_one_epoch_equals_wls():
 def _fd_check(G, x, h_pos=1e-2, rel=1e-5):
     """Central differences of residual(x) against jacobian(x), kind by kind."""
     x = x.ravel().astype(float)
-    J = G.jacobian(x).toarray()
+    J = G.jacobian(x)
+    J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
     Jfd = np.zeros_like(J)
     for j in range(x.size):
         h = h_pos * max(1.0, 1e-7 * abs(x[j]))
