@@ -164,7 +164,14 @@ def check_function(name: str, func: Callable, cases: Sequence[tuple], *, unit: s
 
 
 def _args_text(args: tuple) -> str:
-    return "(" + ", ".join(fmt(a, 4) if _is_number(a) else type(a).__name__ for a in args) + ")"
+    return "(" + ", ".join(_arg_text(a) for a in args) + ")"
+
+
+def _arg_text(a) -> str:
+    """A number or a short vector in full; a larger array by its shape (one line per message)."""
+    if not _is_number(a):
+        return type(a).__name__
+    return fmt(a, 4) if np.size(a) <= 6 and np.ndim(a) <= 1 else f"<array of shape {np.shape(a)}>"
 
 
 def _is_number(a) -> bool:
