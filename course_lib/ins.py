@@ -146,23 +146,14 @@ def euler_rates(att_rpy_rad, omega_body_radps, *, min_cos_pitch: float = 1e-3) -
 
 # ---- quaternions: q = [w, x, y, z], body->local, scalar first ----------------------------------
 def quat_multiply(p, q) -> np.ndarray:
-    """Hamilton product p (x) q of scalar-first quaternions."""
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return np.array([pw * qw - px * qx - py * qy - pz * qz,
-                     pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx,
-                     pw * qz + px * qy - py * qx + pz * qw])
+    """Hamilton product p (x) q of scalar-first quaternions: R(p (x) q) = R(p) R(q)."""
+    return np.array(_qmul(p, q))
 
 
 def quat_from_rotvec(rotvec) -> np.ndarray:
     """exp of a rotation vector theta*u [rad]: q = [cos(theta/2), sin(theta/2) u]."""
-    rx, ry, rz = rotvec
-    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if angle < 1e-12:
-        return np.array([1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz])
-    s = math.sin(0.5 * angle) / angle
-    return np.array([math.cos(0.5 * angle), s * rx, s * ry, s * rz])
+    rx, ry, rz = (float(r) for r in rotvec)
+    return np.array(_qexp(rx, ry, rz))
 
 
 def quat_to_R(q) -> np.ndarray:
@@ -834,30 +825,55 @@ def strapdown_step(state: NavState, f_body_mps2, omega_body_radps, dt_s: float, 
     Both attitude forms give the same R to O(dt^3) per step away from gimbal lock. Flat Earth,
     no Earth rate (module docstring).
     """
-    f = np.asarray(f_body_mps2, dtype=float)
-    w = np.asarray(omega_body_radps, dtype=float)
-    if method == "quaternion":
-        q_mid = quat_multiply(state.quat, quat_from_rotvec(0.5 * dt_s * w))
-        q_new = quat_multiply(state.quat, quat_from_rotvec(dt_s * w))
-        q_new /= math.sqrt(float(q_new @ q_new))
-        R_mid = _quat_to_R_unit(q_mid)
-        att_new = _rpy_from_quat(q_new)
+    if method == "quaternion":           # scalar arithmetic: this runs 100 times per second of data
+        wx, wy, wz = (float(c) * dt_s for c in omega_body_radps)
+        q = tuple(float(c) for c in state.quat)
+        q_mid = _qmul(q, _qexp(0.5 * wx, 0.5 * wy, 0.5 * wz))
+        qn = _qmul(q, _qexp(wx, wy, wz))
+        norm = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
+        qn = (qn[0] / norm, qn[1] / norm, qn[2] / norm, qn[3] / norm)
+        q_new = np.array(qn)
+        a_n = _qrot(q_mid, tuple(float(c) for c in f_body_mps2))
+        att_new = _rpy_from_quat(qn)
     elif method == "euler":
+        w = np.asarray(omega_body_radps, dtype=float)
         att = state.att_rpy_rad
         att_mid = att + 0.5 * dt_s * euler_rates(att, w, min_cos_pitch=min_cos_pitch)
         att_new = att + dt_s * euler_rates(att_mid, w, min_cos_pitch=min_cos_pitch)
         if math.cos(att_new[1]) * math.cos(att[1]) <= 0.0:
             raise GimbalLockError(f"gimbal lock: pitch crosses +-90 deg within the step "
                                   f"({att[1] / DEG:.2f} -> {att_new[1] / DEG:.2f} deg); use method='quaternion'")
-        R_mid = _quat_to_R_unit(quat_from_rpy(att_mid))
+        a_n = _qrot(quat_from_rpy(att_mid), tuple(float(c) for c in f_body_mps2))
         q_new = quat_from_rpy(att_new)
     else:
         raise ValueError(f"method must be 'quaternion' or 'euler', got {method!r}")
-    a_n = R_mid @ f
-    a_n[2] -= g_mps2
-    v_new = state.vel_enu_mps + a_n * dt_s
-    p_new = state.pos_enu_m + 0.5 * (state.vel_enu_mps + v_new) * dt_s
+    v0 = state.vel_enu_mps
+    v_new = np.array([v0[0] + a_n[0] * dt_s, v0[1] + a_n[1] * dt_s, v0[2] + (a_n[2] - g_mps2) * dt_s])
+    p_new = state.pos_enu_m + 0.5 * (v0 + v_new) * dt_s
     return NavState._trusted(p_new, v_new, att_new, q_new)
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _qexp(rx, ry, rz):
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if angle < 1e-12:
+        return (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)
+    k = math.sin(0.5 * angle) / angle
+    return (math.cos(0.5 * angle), k * rx, k * ry, k * rz)
+
+
+def _qrot(q, v):
+    """R(q) v for a unit quaternion, scalar arithmetic: v + 2 w (u x v) + 2 u x (u x v)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
 
 
 @dataclass
@@ -889,9 +905,9 @@ def mechanize(imu_meas: ImuMeasurements, initial: NavState, *, method: str = "qu
     pos, vel, att, quat = (np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 4)))
     s = initial.copy()
     pos[0], vel[0], att[0], quat[0] = s.pos_enu_m, s.vel_enu_mps, s.att_rpy_rad, s.quat
-    f_mid = 0.5 * (f[1:] + f[:-1])
-    w_mid = 0.5 * (w[1:] + w[:-1])
-    dts = np.diff(t)
+    f_mid = (0.5 * (f[1:] + f[:-1])).tolist()       # Python floats: faster in the scalar step
+    w_mid = (0.5 * (w[1:] + w[:-1])).tolist()
+    dts = np.diff(t).tolist()
     for k in range(m - 1):
         try:
             s = strapdown_step(s, f_mid[k], w_mid[k], dts[k], g_mps2=g, method=method, min_cos_pitch=min_cos_pitch)
