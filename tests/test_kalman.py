@@ -198,6 +198,32 @@ def test_gate_rejects_outlier_like_update_without_it():
     assert_close(gated.P, ref.P, "P after gated update")
 
 
+def test_inflating_gate_is_an_update_with_scaled_R():
+    """gate_mode="inflate" = filterpy's update with R_ii scaled by y_i^2 / (g S_ii) where that is > 1."""
+    rng = np.random.default_rng(8)
+    n, m = 4, 3
+    F, Q, H, R = random_linear_system(rng, n, m)
+    x0, P0 = rng.normal(size=n), random_spd(rng, n, 0.1)
+    z = H @ x0 + rng.normal(scale=0.1, size=m)
+    z[2] -= 30.0
+    g = kalman.chi2_gate(0.95)
+    kf = kalman.KalmanFilter(x0, P0, H=H, R=R)
+    kf.update(z, gate=g, gate_mode="inflate")
+    y = z - H @ x0
+    S = H @ P0 @ H.T + R
+    f = np.maximum(1.0, y**2 / (g * np.diag(S)))
+    assert kf.accepted.tolist() == (f == 1.0).tolist() and not kf.accepted[2]
+    ref = FpKF(dim_x=n, dim_z=m)
+    ref.x, ref.P = x0.reshape(n, 1).copy(), P0.copy()
+    ref.update(z.reshape(m, 1), R=R * np.sqrt(np.outer(f, f)), H=H)
+    assert_close(kf.x, ref.x.ravel(), "x after inflating gate")
+    assert_close(kf.P, ref.P, "P after inflating gate")
+    # the flagged measurement still pulls, less than without a gate
+    plain = kalman.KalmanFilter(x0, P0, H=H, R=R)
+    plain.update(z)
+    assert 0 < np.linalg.norm(kf.x - x0) < np.linalg.norm(plain.x - x0)
+
+
 def test_chi2_gate_value():
     # chi-square quantiles with 1 and 2 dof (tables): 0.999 -> 10.828, 0.95 (2 dof) -> 5.991
     assert kalman.chi2_gate(0.999) == pytest.approx(10.8276, abs=1e-4)
@@ -357,6 +383,8 @@ def test_bad_input_messages():
         ekf.predict(f=lambda x: x[:1])
     with pytest.raises(ValueError, match="gate probability"):
         kalman.chi2_gate(1.5)
+    with pytest.raises(ValueError, match="gate_mode must be 'reject' or 'inflate'"):
+        kf.update([1.0], gate=3.84, gate_mode="soft")
     with pytest.raises(ValueError, match="dt_s must be a positive number"):
         kalman.white_acceleration_q(0.0, 1.0)
     with pytest.raises(ValueError, match="drift_psd_m2ps3 must be a non-negative"):
@@ -568,14 +596,14 @@ def _wls_vs_ekf(seed):
     return gnss.error_stats(e_wls), gnss.error_stats(e_ekf)
 
 
-def _line(seed, w, e):
-    return (f"seed {seed:5d}  WLS mean {w['mean_m']:6.2f} max {w['max_m']:7.1f} m | "
+def _line(label, w, e):
+    return (f"{label:10s}  WLS mean {w['mean_m']:6.2f} max {w['max_m']:7.1f} m | "
             f"EKF mean {e['mean_m']:6.2f} max {e['max_m']:7.1f} m")
 
 
 def test_ekf_beats_wls_on_the_default_urban_canyon():
     w, e = _wls_vs_ekf(2021)
-    print("\n" + _line(2021, w, e))
+    print("\n" + _line("seed 2021", w, e))
     assert e["availability"] == 1.0
     assert e["mean_m"] < w["mean_m"] and e["max_m"] < w["max_m"]
 
@@ -586,6 +614,28 @@ def test_ekf_beats_wls_on_other_seeds():
         w, e = _wls_vs_ekf(seed)
         win = e["mean_m"] < w["mean_m"] and e["max_m"] < w["max_m"]
         wins += win
-        lines.append(_line(seed, w, e) + ("" if win else "  <- WLS not beaten"))
+        lines.append(_line(f"seed {seed}", w, e) + ("" if win else "  <- WLS not beaten"))
     print("\n" + "\n".join(lines) + f"\nEKF beats WLS in mean and max on {wins} of 10 seeds")
     assert wins >= 9
+
+
+# ---- real data: the Hong Kong TST recording (Wen & Hsu, ICRA 2021) --------------------------------
+
+@pytest.mark.data
+def test_ekf_on_the_real_urban_canyon_with_raw_clock_jumps(data_dir):
+    """On the real drive, with the receiver's millisecond clock jumps left in, the EKF finds each
+    jump (at the epochs course_lib.datasets.detect_clock_jumps finds, independently) and beats WLS
+    in mean and max horizontal error (and the paper's EKF, Table 1: mean 13.61 m, max 88.97 m)."""
+    from course_lib import datasets
+
+    meas = datasets.load_urban_canyon(data_dir, repair_clock_jumps=False)
+    jumps = datasets.detect_clock_jumps(meas.epoch, meas.sv, meas.pr_m, meas.prr_mps, meas.t_s)
+    res = kalman.gnss_ekf(meas)
+    np.testing.assert_array_equal(np.flatnonzero(res.clock_reset), np.flatnonzero(jumps))
+    assert np.all(np.isin(res.status, ("init", "update")))
+    w = gnss.error_stats(gnss.horizontal_errors_m(gnss.wls(meas).pos_ecef_m, meas.truth_pos_ecef_m))
+    e = gnss.error_stats(gnss.horizontal_errors_m(res.pos_ecef_m, meas.truth_pos_ecef_m))
+    print("\n" + _line("TST 2019", w, e) + f", {len(np.flatnonzero(jumps))} clock jumps")
+    assert e["mean_m"] < w["mean_m"] and e["max_m"] < w["max_m"]
+    paper = datasets.PAPER_TABLE["EKF"]
+    assert e["mean_m"] < paper["mean_m"] and e["max_m"] < paper["max_m"]
