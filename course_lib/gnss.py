@@ -350,9 +350,15 @@ def _pr_problem(meas, rows, sys_cols, sigma):
     A = np.zeros((m, n_b))
     A[np.arange(m), sys_cols] = 1.0   # d rho / d b_sys = 1 for the row's constellation
 
+    cache = {}
+
     def h_and_J(x):
-        rho, J_pos = pseudorange(np.broadcast_to(x[:3], (m, 3)), A @ x[3:], p_sv)
-        return rho, np.hstack([J_pos, A])
+        key = x.tobytes()  # optim asks for r(x) and J(x) at the same x: evaluate the model once
+        if key not in cache:
+            cache.clear()
+            rho, J_pos = pseudorange(np.broadcast_to(x[:3], (m, 3)), A @ x[3:], p_sv)
+            cache[key] = (rho, np.hstack([J_pos, A]))
+        return cache[key]
 
     def residual(x):
         return (h_and_J(x)[0] - z) / sigma

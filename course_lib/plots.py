@@ -97,3 +97,43 @@ def example_problem_plot(problem, paths: dict | None = None, *, ax=None, xlim=No
     ax.set_aspect("equal", adjustable="box")
     ax.legend(loc="lower left", fontsize=8)
     return ax
+
+
+SKY_STATUS_STYLE = {3: ("blocked", "0.6", "x"), 1: ("LOS", "tab:green", "o"),
+                    2: ("NLOS (reflected)", "tab:red", "s")}  # drawing order: NLOS on top
+
+
+def skyplot(el_deg, az_deg, status=None, labels=None, ax=None, elevation_mask_deg: float | None = None,
+            ms: float = 7.0):
+    """Polar sky plot: azimuth clockwise from North, elevation 90 deg at the centre, 0 at the rim.
+
+    el_deg, az_deg (K,) [deg]; status (K,) codes of course_lib.scenarios.SkyView (1 LOS, 2 NLOS,
+    3 blocked; None: all drawn alike); labels (K,) satellite names written beside the markers.
+    """
+    el = np.asarray(el_deg, dtype=float)
+    az = np.radians(np.asarray(az_deg, dtype=float))
+    if ax is None:
+        _, ax = plt.subplots(subplot_kw={"projection": "polar"}, figsize=(5.0, 5.0))
+    ax.set_theta_zero_location("N")
+    ax.set_theta_direction(-1)
+    ax.set_rlim(0, 90)
+    ax.set_rticks([30, 60, 90])
+    ax.set_yticklabels(["60°", "30°", "0°"], fontsize=8)
+    ax.set_rlabel_position(157.5)  # elevation labels between the azimuth labels
+    r = 90.0 - el
+    if status is None:
+        ax.plot(az, r, "o", color="tab:blue")
+    else:
+        status = np.asarray(status)
+        for code, (name, color, marker) in SKY_STATUS_STYLE.items():
+            sel = status == code
+            if np.any(sel):
+                ax.plot(az[sel], r[sel], marker, color=color, ms=ms, label=f"{name} ({int(sel.sum())})", ls="none")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.04), ncol=3, fontsize=8, markerscale=max(1.0, 6.0 / ms))
+    if labels is not None:
+        for a, rr, name in zip(az, r, labels):
+            ax.annotate(str(name), (a, rr), textcoords="offset points", xytext=(5, 3), fontsize=7)
+    if elevation_mask_deg is not None:
+        th = np.linspace(0, 2 * np.pi, 200)
+        ax.plot(th, np.full_like(th, 90.0 - elevation_mask_deg), "k--", lw=0.8)
+    return ax
