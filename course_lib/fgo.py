@@ -353,9 +353,10 @@ class FactorGraph:
             f = int(np.argmax(~np.all(np.isfinite(c), axis=1)))
             raise ValueError(f"{name}: measurement contains NaN or inf (factor {f}"
                              + (f", epoch {int(epochs[f])})" if epochs is not None else ")"))
-        order = np.argsort(cols, axis=1, kind="stable")
-        cols = np.take_along_axis(cols, order, axis=1)
-        M = np.take_along_axis(M, order[:, None, :], axis=2)
+        if m > 1 and not np.all(cols[:, 1:] > cols[:, :-1]):
+            order = np.argsort(cols, axis=1, kind="stable")
+            cols = np.take_along_axis(cols, order, axis=1)
+            M = np.take_along_axis(M, order[:, None, :], axis=2)
         rows_cols = np.repeat(cols, dim, axis=0)
         return self._add(_Kind(name, rows_cols, dim, loss, M=M.reshape(F * dim, m), c=c.ravel(),
                                epochs=epochs))
@@ -848,7 +849,7 @@ class FgoResult(_States):
 
 def solve(graph: FactorGraph, x0, *, method: str = "lm", max_iter: int = 50, tol: float = 1e-12,
           rtol: float = 1e-12, xtol: float = 1e-10, gtol: float = 1e-10, irls_max_iter: int = 100,
-          covariance: bool = True, tau: float = 1e-6) -> FgoResult:
+          covariance: bool = True, tau: float = 1e-10) -> FgoResult:
     """Minimise the graph's cost from x0 (N, nx) or (N * nx,) by LM ('lm') or Gauss-Newton ('gn').
 
     Without robust kernels: one call of course_lib.optim with the banded linear solver. With
