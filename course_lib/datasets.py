@@ -43,7 +43,7 @@ from .gnss import BDS, C_MPS, GPS, GnssMeasurements
 __all__ = [
     "DataNotFoundError", "data_path", "read_rinex_obs", "read_rinex_nav", "BroadcastEphemeris",
     "satellite_states", "transmit_time", "klobuchar_delay_m", "saastamoinen_delay_m", "gogps_sigma",
-    "detect_clock_jumps", "read_tst_ground_truth", "load_rinex", "load_urban_canyon",
+    "detect_clock_jumps", "read_tst_ground_truth", "load_rinex", "load_rinex_folder", "load_urban_canyon",
     "load_gsdc_device_gnss", "load_gsdc_derived", "URBAN_CANYON_DIR", "PAPER_TABLE",
 ]
 
@@ -894,6 +894,25 @@ def load_urban_canyon(data_dir=None, **kwargs) -> GnssMeasurements:
         if not (folder / name).is_file():
             raise DataNotFoundError(f"{name} not found in {folder}. {_WHERE_TO_GET}")
     return load_rinex(folder / files["obs"], [folder / n for n in files["nav"]], folder / files["truth"], **kwargs)
+
+
+def load_rinex_folder(folder, **kwargs) -> GnssMeasurements:
+    """A recording in the GraphGNSSLib layout: one folder holding one RINEX observation file
+    (``*.obs`` or ``*.??o``), its GPS/BeiDou navigation files (``*.??n``, ``*.??b``, ``*.nav``,
+    ``*.rnx``) and a ground-truth CSV (week or TOW, TOW, lat, lon, h). Keyword arguments go to
+    :func:`load_rinex`. E.g. ``gps_solution_TST`` (the drive) or ``gps_solution_TST2`` (static)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataNotFoundError(f"folder not found: {folder}. {_WHERE_TO_GET}")
+    files = sorted(p for p in folder.iterdir() if p.is_file())
+    obs = [p for p in files if p.suffix.lower() == ".obs" or (len(p.suffix) == 4 and p.suffix.lower().endswith("o"))]
+    nav = [p for p in files if (len(p.suffix) == 4 and p.suffix.lower()[-1] in "nb") or p.suffix.lower() in (".nav", ".rnx")]
+    truth = [p for p in files if p.suffix.lower() == ".csv"]
+    if len(obs) != 1 or not nav or len(truth) > 1:
+        raise DataNotFoundError(f"{folder} should hold one observation file, GPS/BeiDou navigation files and at "
+                                f"most one ground-truth CSV; found obs {[p.name for p in obs]}, nav "
+                                f"{[p.name for p in nav]}, csv {[p.name for p in truth]}. {_WHERE_TO_GET}")
+    return load_rinex(obs[0], nav, truth[0] if truth else None, **kwargs)
 
 
 # ---- GSDC smartphone logs ----------------------------------------------------------------------------
