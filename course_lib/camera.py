@@ -231,9 +231,11 @@ def undistort(xy_d, k=(0.0, 0.0, 0.0), p=(0.0, 0.0), *, tol: float = 1e-12, max_
 
     Newton iteration x <- x - J(x)^-1 (distort(x) - x_d), started at x = x_d.
     Convergence check: every point must satisfy max(|distort(x) - x_d|) <= tol (normalized units,
-    1e-12 by default, i.e. about 1e-9 px for a focal length of 1000 px) within `max_iter` iterations.
-    Otherwise UndistortionError names the first failing point: far from the image centre a polynomial
-    model can fold over (its Jacobian becomes singular) and has no unique inverse there.
+    1e-12 by default, i.e. about 1e-9 px for a focal length of 1000 px) within `max_iter` iterations,
+    and the solution must lie where the model is physically valid: radial factor
+    1 + k1 r^2 + k2 r^4 + k3 r^6 > 0 and det J > 0 (the model has not folded over). Otherwise
+    UndistortionError names the first failing point: far from the image centre a polynomial model can
+    fold over (its Jacobian becomes singular) and has no physical inverse there.
     """
     xy_d = _points("xy_d", xy_d, 2)
     coeffs = _coeffs(k, p)
@@ -246,7 +248,7 @@ def undistort(xy_d, k=(0.0, 0.0, 0.0), p=(0.0, 0.0), *, tol: float = 1e-12, max_
             err = np.max(np.abs(res), axis=-1)
             todo = ~(err <= tol)
             if not np.any(todo):
-                return x.reshape(xy_d.shape)
+                break
             J = distortion_jacobian(x[todo], coeffs[:3], coeffs[3:])
             det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
             r = res[todo]
@@ -255,10 +257,21 @@ def undistort(xy_d, k=(0.0, 0.0, 0.0), p=(0.0, 0.0), *, tol: float = 1e-12, max_
             x[todo] -= np.stack([dx, dy], axis=-1)
         res = distort(x, coeffs[:3], coeffs[3:]) - flat
         err = np.max(np.abs(res), axis=-1)
-    bad = np.flatnonzero(~(err <= tol))
+        k1, k2, k3 = coeffs[:3]
+        r2 = np.sum(x * x, axis=-1)
+        J = distortion_jacobian(x, coeffs[:3], coeffs[3:])
+        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+        valid = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)) > 0) & (det > 0)
+    bad = np.flatnonzero(~((err <= tol) & valid))
     if bad.size == 0:
         return x.reshape(xy_d.shape)
     i = int(bad[0])
+    if err[i] <= tol:  # converged, but beyond the fold of the model
+        raise UndistortionError(
+            f"undistort found no physical inverse for {bad.size} of {len(flat)} point(s) (first: index {i}, "
+            f"xy_d = {flat[i].tolist()}): the solution found lies beyond the fold of the distortion model "
+            f"k={coeffs[:3]}, p={coeffs[3:]} (radial factor <= 0 or det J <= 0), i.e. no ideal point maps "
+            "there; the point is outside the region where the calibration is valid")
     raise UndistortionError(
         f"undistort did not converge for {bad.size} of {len(flat)} point(s) within {max_iter} iterations "
         f"(first: index {i}, xy_d = {flat[i].tolist()}, residual {err[i]:.3g} > tol {tol:g}); the distortion "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import mpmath
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from course_lib import camera
@@ -148,10 +148,12 @@ coef = st.floats(-0.05, 0.05)
        p1=st.floats(-0.01, 0.01), p2=st.floats(-0.01, 0.01))
 def test_undistort_inverts_distort(x, y, k1, k2, k3, p1, p2):
     xy = np.array([x, y])
+    # inside the region where the model is one-to-one (det J > 0): elsewhere there is no physical inverse
+    assume(np.linalg.det(camera.distortion_jacobian(xy, (k1, k2, k3), (p1, p2))) > 0.05)
     xd = camera.distort(xy, (k1, k2, k3), (p1, p2))
     back = camera.undistort(xd, (k1, k2, k3), (p1, p2))
     np.testing.assert_allclose(camera.distort(back, (k1, k2, k3), (p1, p2)), xd, rtol=0, atol=1e-12)
-    # the map is a local diffeomorphism here (det J > 0), so the pre-image is the original point
+    # the map is one-to-one here, so the pre-image is the original point
     np.testing.assert_allclose(back, xy, rtol=0, atol=1e-9)
 
 
@@ -167,6 +169,9 @@ def test_pixel_round_trip_vectorized(points):
 def test_undistort_reports_non_convergence_clearly():
     with pytest.raises(camera.UndistortionError, match=r"did not converge for 1 of 2 point\(s\).*index 1"):
         camera.undistort([[0.1, 0.1], [3.0, 3.0]], (-0.5, 0.0, 0.0))
+    # converges to a root on the far side of the fold (radial factor < 0): not a physical inverse
+    with pytest.raises(camera.UndistortionError, match="beyond the fold"):
+        camera.undistort([[2.0, 1.5]], (-0.28, 0.0, 0.0))
     with pytest.raises(ValueError, match="at most 3 radial"):
         camera.distort([0.1, 0.1], (0.1, 0.1, 0.1, 0.1))
     with pytest.raises(ValueError, match="method must be"):
