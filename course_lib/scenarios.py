@@ -64,7 +64,8 @@ class Trajectory:
     theta, yaw psi [rad] with body->local R = R_X(phi) R_Y(theta) R_Z(psi), body x forward, y left,
     z up, yaw 0 = body x pointing East, positive counter-clockwise seen from above (wrapped to
     (-pi, pi]); omega_body_radps (M, 3) body angular rate [rad/s]; origin_lla (lat_deg, lon_deg,
-    h_m); dist_m (M,) distance travelled [m]. The drives are level (roll = pitch = 0).
+    h_m); dist_m (M,) distance travelled [m]; profile: the DriveProfile of a drive (None when static).
+    The drives are level (roll = pitch = 0).
     """
 
     t_s: np.ndarray
@@ -75,6 +76,7 @@ class Trajectory:
     omega_body_radps: np.ndarray
     origin_lla: tuple = HONG_KONG_LLA
     dist_m: np.ndarray | None = None
+    profile: "DriveProfile | None" = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -249,9 +251,8 @@ def drive_trajectory(duration_s: float = 600.0, rate_hz: float = 1.0, seed: int 
     yaw = np.angle(np.exp(1j * psi))
     att = np.stack([z, z, yaw], axis=1)
     omega = np.stack([z, z, dpsi], axis=1)
-    traj = Trajectory(t, pos, vel, acc, att, omega, tuple(float(x) for x in origin_lla), integ[:, 2])
-    traj.profile = prof  # the analytic profile (turn times) for the urban-canyon model
-    return traj
+    # the analytic profile (turn times) rides along for the urban-canyon model
+    return Trajectory(t, pos, vel, acc, att, omega, tuple(float(x) for x in origin_lla), integ[:, 2], prof)
 
 
 def static_trajectory(duration_s: float = 600.0, rate_hz: float = 1.0, seed: int = 2021,
@@ -480,12 +481,12 @@ def _ar1(rng: np.random.Generator, n: int, m: int, dt_s: float, tau_s: float) ->
     return lfilter([np.sqrt(1.0 - phi ** 2)], [1.0, -phi], w, axis=0)
 
 
-def _street_model(traj: Trajectory, cfg: ScenarioConfig, seed: int, n_sv: int):
+def _street_model(traj: Trajectory, cfg: ScenarioConfig, seed: int):
     """Per epoch: street index, half-widths to the left and right facades, and the building-height
     lookup h(side, s) [m] along the distance travelled s (zero in intersections and gaps)."""
     t = traj.t_s
     s = traj.dist_m
-    prof = getattr(traj, "profile", None)
+    prof = traj.profile
     turn_t = prof.turn_t_s if prof is not None else np.zeros(0)
     turn_s_dist = np.interp(turn_t, t, s, right=np.inf) if turn_t.size else np.zeros(0)
     street = np.searchsorted(turn_t, t)  # number of turns passed
@@ -522,7 +523,7 @@ def _street_model(traj: Trajectory, cfg: ScenarioConfig, seed: int, n_sv: int):
 def _canyon(traj, cfg, seed, el_deg, az_deg):
     """LOS / NLOS / blocked per (epoch, satellite) and the NLOS excess path [m]."""
     n, S = el_deg.shape
-    street, n_street, w_l, w_r, heights = _street_model(traj, cfg, seed, S)
+    street, n_street, w_l, w_r, heights = _street_model(traj, cfg, seed)
     psi = traj.att_rpy_rad[:, 2][:, None]
     az = np.radians(az_deg)
     el = np.radians(el_deg)
