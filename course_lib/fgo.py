@@ -61,7 +61,8 @@ class FgoError(ValueError):
 class StateLayout:
     """Layout of one epoch's state block: [p (3), v (3)?, b_1..b_ns, d?, extra...].
 
-    n_sys: number of clock biases (one per constellation present, contract 1); velocity / drift:
+    n_sys: number of clock biases (one per constellation present, contract 1; 0 for a graph of
+    position fixes, which has no clock); velocity / drift:
     whether v (m/s) and the clock drift d (m/s) are states; extra: names of further states appended
     after the clock (the GNSS/INS filter adds attitude and IMU biases).
     """
@@ -73,8 +74,8 @@ class StateLayout:
     systems: tuple = (gnss.GPS,)
 
     def __post_init__(self):
-        if int(self.n_sys) < 1:
-            raise ValueError(f"n_sys (number of clock biases) must be at least 1, got {self.n_sys!r}")
+        if int(self.n_sys) < 0:
+            raise ValueError(f"n_sys (number of clock biases) must be 0 or more, got {self.n_sys!r}")
         if len(self.systems) != self.n_sys:
             object.__setattr__(self, "systems", tuple(range(self.n_sys)))
 
@@ -694,10 +695,11 @@ class FactorGraph:
         """J^T J in LAPACK upper banded storage ab[u + i - j, j] = (J^T J)[i, j], shape (u+1, n)."""
         nb = (self.u + 1) * self.n
         if J is self._last_J:
-            ab = self._ab_const.copy()
-            for k, v in zip(self.kinds, self._last_vals):
-                if not k._const:
-                    ab += np.bincount(k._band, k._products(v).ravel(), minlength=nb)
+            var = [(k._band, k._products(v).ravel()) for k, v in zip(self.kinds, self._last_vals) if not k._const]
+            if not var:
+                return self._ab_const.copy().reshape(self.u + 1, self.n)
+            ab = np.bincount(np.concatenate([b for b, _ in var]), np.concatenate([p for _, p in var]), minlength=nb)
+            ab += self._ab_const
             return ab.reshape(self.u + 1, self.n)
         A = sp.coo_matrix(J.T @ J)  # any other J of this graph's pattern
         keep = A.col >= A.row
@@ -712,14 +714,17 @@ class FactorGraph:
         J last returned by jacobian(), so rejected LM trials reuse it."""
         if getattr(self, "_ab_for", None) is not J:
             self._ab, self._ab_for = self._normal_banded(J), J
-        ab = self._ab.copy()
+        ab = self._ab
+        diag = ab[self.u].copy()
         if mu:
             ab[self.u] += mu * np.asarray(d, dtype=float)
         g = J.T @ r
-        try:
-            return sla.solveh_banded(ab, -g, lower=False, overwrite_ab=True, check_finite=False)
+        try:  # solveh_banded copies ab (overwrite_ab=False): the cached J^T J stays intact
+            return sla.solveh_banded(ab, -g, lower=False, overwrite_ab=False, check_finite=False)
         except np.linalg.LinAlgError as exc:
             raise np.linalg.LinAlgError(self._explain_singular(exc)) from None
+        finally:
+            ab[self.u] = diag
 
     def _explain_singular(self, exc) -> str:
         m = re.search(r"(\d+)", str(exc))
