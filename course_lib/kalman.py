@@ -53,6 +53,20 @@ def _sym_psd(name: str, value, n: int) -> np.ndarray:
     return arr
 
 
+def _spd_inverse(S: np.ndarray):
+    """S^-1 of a symmetric positive-definite S by Cholesky (LAPACK potrf + potri), None if S is not PD."""
+    from scipy.linalg import lapack
+
+    c, info = lapack.dpotrf(S, lower=1, clean=0)
+    if info != 0:
+        return None
+    inv, info = lapack.dpotri(c, lower=1)
+    if info != 0:
+        return None
+    low = np.tril(inv)
+    return low + np.tril(low, -1).T
+
+
 def _gate_mode(mode: str) -> str:
     if mode not in ("reject", "inflate"):
         raise ValueError(f"gate_mode must be 'reject' or 'inflate', got {mode!r}")
@@ -114,8 +128,9 @@ class _GaussianFilter:
             self.accepted = f == 1.0
             if not self.accepted.all():
                 d = np.sqrt(f)
-                R = R * d[:, None] * d[None, :]
-                S = H @ PHT + R
+                R_inflated = R * d[:, None] * d[None, :]
+                S = S + (R_inflated - R)
+                R = R_inflated
         elif gate is not None:
             keep = y * y <= gate * np.diag(S)      # y_i^2 / S_ii <= gate
             self.accepted = keep
@@ -129,13 +144,11 @@ class _GaussianFilter:
                 return self.x, self.P
         else:
             self.accepted = np.ones(y.shape[0], bool)
-        try:
-            np.linalg.cholesky(S)             # S must be positive definite: the gain divides by it
-        except np.linalg.LinAlgError:
+        S_inv = _spd_inverse(S)
+        if S_inv is None:
             raise ValueError("innovation covariance S = H P H^T + R is not positive definite "
                              f"(smallest eigenvalue {np.linalg.eigvalsh(0.5 * (S + S.T)).min():.3g}): "
-                             "check that R is a covariance and P has not lost definiteness") from None
-        S_inv = np.linalg.inv(S)
+                             "check that R is a covariance and P has not lost definiteness")
         K = PHT @ S_inv
         self.nis = float(y @ S_inv @ y)
         self.x = self.x + K @ y
