@@ -450,7 +450,8 @@ def check_back_projection(name: str, given: Any, *, uv_px_options, depth_m: floa
     """3-D point P = Z K^-1 [u, v, 1] [m] at depth Z of an undistorted pixel.
 
     `uv_px_options` = [(label, uv_px), ...]: the pixels the answer may start from, the first being the
-    reference; a later one (e.g. the student's own previous answer) is follow-through. `K` may be a list
+    reference; a later one is another accepted start, or follow-through when its label starts with
+    "your" (the student's own previous answer). `K` may be a list
     of (label, K) for the same reason. Hints: depth not applied, depth taken as range, K instead of K^-1,
     the principal point not subtracted, the observed (distorted) pixel back-projected.
     """
@@ -469,6 +470,9 @@ def check_back_projection(name: str, given: Any, *, uv_px_options, depth_m: floa
             if _close(arr, P, 0.0, atol_m):
                 if i == 0 and j == 0:
                     return _emit(True, f"{name} = {fmt(arr)} m: correct (within {atol_m:g} m).", quiet)
+                if j == 0 and not lab.startswith("your"):  # another accepted starting point
+                    return _emit(True, f"{name} = {fmt(arr)} m: correct (within {atol_m:g} m), from {lab} "
+                                       f"{fmt(uv)} px.", quiet)
                 basis = " and ".join(x for x in ((f"{lab} {fmt(uv)} px" if i else ""), (klab if j else "")) if x)
                 return _emit(True, f"{name} = {fmt(arr)} m: {_follow_through_text(basis)}.", quiet)
     hints = []
@@ -495,7 +499,8 @@ def check_back_projection(name: str, given: Any, *, uv_px_options, depth_m: floa
 @_quietly
 def check_rigid_transform(name: str, given: Any, *, P_options, R, t_m, atol_m: float = 2e-3,
                           quiet: bool = False) -> Verdict:
-    """P' = R P + t [m]. `P_options` = [(label, P), ...], the first the reference, later ones follow-through.
+    """P' = R P + t [m]. `P_options` = [(label, P), ...], the first the reference; later ones are other
+    accepted starts, or follow-through when the label starts with "your".
 
     Hints: R applied as R^T, translation before rotation, the inverse transform, R or t left out.
     """
@@ -511,6 +516,9 @@ def check_rigid_transform(name: str, given: Any, *, P_options, R, t_m, atol_m: f
         if _close(arr, R @ P + t, 0.0, atol_m):
             if i == 0:
                 return _emit(True, f"{name} = {fmt(arr)} m: correct (within {atol_m:g} m).", quiet)
+            if not lab.startswith("your"):  # another accepted starting point
+                return _emit(True, f"{name} = {fmt(arr)} m: correct (within {atol_m:g} m), from {lab} {fmt(P)} m.",
+                             quiet)
             return _emit(True, f"{name} = {fmt(arr)} m: {_follow_through_text(f'{lab} {fmt(P)} m')}.", quiet)
     hints = []
     for _, P in options:
@@ -539,6 +547,24 @@ def _a2_reference(accept: str = "either"):
 
 
 def _a2_verdict(part: str, answers: dict, accept: str, quiet: bool) -> Verdict:
+    """The verdict on `part`; the instructor's settings are validated, a student's answer never raises."""
+    if part not in ASSIGNMENT2_MARKS or part in ("Q1(3)", "Q2(1)"):
+        raise ValueError(f"part must be one of {sorted(k for k in ASSIGNMENT2_MARKS if k not in ('Q1(3)', 'Q2(1)'))}, "
+                         f"got {part!r}")
+    if accept not in ("either", "exact", "once"):
+        raise ValueError(f"accept must be 'either', 'exact' or 'once', got {accept!r}")
+    import warnings
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        try:
+            return _a2_verdict_unchecked(part, answers, accept, quiet)
+        except Exception as exc:  # an answer no check foresaw: no marks, a message, no traceback
+            return _emit(False, f"{part}: could not check your answer ({type(exc).__name__}: {exc}); give plain "
+                                "numbers or numpy arrays.", quiet, 0.0)
+
+
+def _a2_verdict_unchecked(part: str, answers: dict, accept: str, quiet: bool) -> Verdict:
     a = ASSIGNMENT2
     K_ref, exact, once, P_ref, _ = _a2_reference(accept)
     if part == "Q1(1)":
@@ -572,13 +598,12 @@ def _a2_verdict(part: str, answers: dict, accept: str, quiet: bool) -> Verdict:
         own_P = _as_points(answers.get("P_cam_m"), 3)
         P_opts = [("the reference point", P_ref)]
         if accept == "either":
-            P_opts.append(("the point from the once-corrected pixel", _a2_reference("once")[3]))
+            P_opts.append(("the point of convention 'once' of Q2(2)", _a2_reference("once")[3]))
         if own_P is not None:
             P_opts.append(("your Q2(3) answer P_cam_m =", own_P))
         return check_rigid_transform("Q2(4) transformed point P_new_m", answers.get("P_new_m"), P_options=P_opts,
                                      R=a["R"], t_m=a["t_m"], quiet=quiet)
-    raise ValueError(f"part must be one of {sorted(k for k in ASSIGNMENT2_MARKS if k not in ('Q1(3)', 'Q2(1)'))}, "
-                     f"got {part!r}")
+    raise AssertionError(part)  # unreachable: part validated in _a2_verdict
 
 
 def _is_intrinsic(K: np.ndarray) -> bool:
@@ -593,8 +618,7 @@ def check_assignment2(part: str, *, accept: str = "either", quiet: bool = False,
     Q2(2) convention that earns the marks ("either", "exact" or "once"; see UNDISTORT_CONVENTIONS).
     Prints the message(s) with the marks earned; returns the Verdict (score in [0, 1]).
     """
-    with np.errstate(all="ignore"):
-        v = _a2_verdict(part, answers, accept, quiet=True)
+    v = _a2_verdict(part, answers, accept, quiet=True)
     marks = assignment2_marks_from(v, part)
     v.message = f"[{_fmt_marks(marks)} of {ASSIGNMENT2_MARKS[part]} marks]\n{v.message}"
     if not quiet:
@@ -610,11 +634,7 @@ def assignment2_marks_from(verdict: Verdict, part: str) -> float:
 
 def assignment2_marks(part: str, *, accept: str = "either", **answers) -> float:
     """The marks earned by `answers` on `part` of Assignment 2, printing nothing (for hidden tests)."""
-    import warnings
-
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.simplefilter("ignore")
-        return assignment2_marks_from(_a2_verdict(part, answers, accept, quiet=True), part)
+    return assignment2_marks_from(_a2_verdict(part, answers, accept, quiet=True), part)
 
 
 def _fmt_marks(m: float) -> str:
