@@ -15,10 +15,12 @@ by f(x) and H x by h(x), with F and H the Jacobians at the current estimate.
 
 Contents
   KalmanFilter, ExtendedKalmanFilter   the two filters (attributes x, P, F, Q, H, R, K, y, S)
+  chi2_gate                             innovation gate: a chi-square quantile for y_i^2 / S_ii
   rts_smoother                          Rauch-Tung-Striebel fixed-interval smoother
   white_acceleration_q, clock_q         process-noise matrices derived from continuous PSDs
   gnss_process_model                    F, Q of the GNSS EKF (constant velocity + clock)
-  gnss_ekf                              the GNSS EKF of the course (pseudorange + Doppler)
+  gnss_ekf, GnssEkfResult               the GNSS EKF of the course (pseudorange + Doppler), used
+                                        by notebooks 09, 11, 13 and 14 and benchmarks/
 """
 from __future__ import annotations
 
@@ -177,7 +179,8 @@ class KalmanFilter(_GaussianFilter):
         self.F = np.eye(n) if F is None else _matrix("F", F, (n, n))
         self.Q = np.zeros((n, n)) if Q is None else _sym_psd("Q", Q, n)
         self.H = None if H is None else _matrix("H", H, (None, n))
-        self.R = None if R is None else _sym_psd("R", R, self.H.shape[0] if self.H is not None else np.shape(R)[0])
+        m = self.H.shape[0] if self.H is not None else (np.shape(R)[0] if np.ndim(R) else 1)
+        self.R = None if R is None else _sym_psd("R", R, m)
         self.B = None if B is None else as_array("B", B, ndim=2)
 
     def predict(self, u=None, F=None, Q=None, B=None):
@@ -429,7 +432,8 @@ class GnssEkfResult:
     status (N,): "no fix" (not initialised yet), "init" (first fix from WLS), "update" (at least
         one measurement used), "predict" (none usable or all gated out), "reinit" (restarted from
         WLS after the filter lost lock)
-    n_pr_used, n_pr_rejected, n_prr_used, n_prr_rejected (N,): measurements used / gated out
+    n_pr_used, n_pr_rejected, n_prr_used, n_prr_rejected (N,): pseudoranges and rates that passed
+        the gate / failed it (left out with gating "reject", down-weighted with "inflate")
     clock_reset (N,) bool: a receiver clock jump was detected and absorbed at that epoch
     F, Q (N, n, n): transition and process noise that predicted epoch k from epoch k-1 (NaN where
         the state was (re)initialised), what rts_smoother needs

@@ -514,6 +514,25 @@ def test_gnss_ekf_absorbs_a_millisecond_clock_jump():
     assert np.all(b.status[1:] == "update")
 
 
+def test_gnss_ekf_restarts_from_wls_when_it_has_lost_lock():
+    """A 500 m jump of the receiver (a teleport the motion model cannot explain): every pseudorange
+    is gated from then on, and after `reinit_after` such epochs the filter restarts from WLS."""
+    meas = synthetic_meas(seed=8, n_epochs=60)
+    jump_ecef = geodesy.enu_to_ecef_vector(np.array([400.0, 300.0, 0.0]), ORIGIN_LLA)
+    after = meas.epoch >= 30
+    _, _, u = gnss.geometric_range(meas.truth_pos_ecef_m[meas.epoch], meas.pos_sv_ecef_m)
+    meas.pr_m[after] -= u[after] @ jump_ecef            # range change of a 500 m move (mm-exact)
+    meas.truth_pos_ecef_m[30:] += jump_ecef
+    for gating in ("inflate", "reject"):
+        res = kalman.gnss_ekf(meas, gating=gating, reinit_after=3)
+        assert res.status[33] == "reinit", (gating, res.status[28:36])
+        assert np.all(res.n_pr_rejected[30:33] == 8) and np.all(res.status[34:] == "update")
+        err = np.linalg.norm(res.pos_ecef_m - meas.truth_pos_ecef_m, axis=1)
+        assert err[36:].max() < 10.0, (gating, err[36:].max())
+        sm = res.smooth()                                 # the smoother restarts at the reinit too
+        assert np.all(np.isfinite(sm.x))
+
+
 def test_gnss_ekf_keeps_going_with_too_few_satellites_for_wls():
     meas = synthetic_meas(seed=4, n_epochs=80)
     keep = ~((meas.epoch >= 30) & (meas.epoch < 60) & (np.char.find(meas.sv, "G0") == 0)
