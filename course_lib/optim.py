@@ -442,7 +442,7 @@ class ExampleProblem:
     x0_m: np.ndarray
     sigma_m: float
     xlim: tuple = (-30.0, 70.0)
-    ylim: tuple = (-15.0, 95.0)
+    ylim: tuple = (-60.0, 95.0)
 
     def residual(self, x) -> np.ndarray:
         return np.linalg.norm(np.asarray(x, dtype=float) - self.beacons_m, axis=1) - self.ranges_m
