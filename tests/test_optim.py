@@ -185,3 +185,16 @@ def test_bad_input_gives_clear_errors():
         optim.levenberg_marquardt(residual, jacobian, x0, mu0=-1.0)
     with pytest.raises(ValueError, match="jacobian\\(x\\) contains NaN"):
         optim.levenberg_marquardt(residual, lambda x: np.full((40, 3), np.nan), x0)
+
+
+def test_example_problem_derivatives_match_finite_differences():
+    """The shared 2-D problem of notebooks 03-06: J and the exact Hessian against central differences."""
+    P = optim.example_problem()
+    rng = np.random.default_rng(3)
+    for x in rng.uniform(-20, 40, (5, 2)):
+        h = 1e-6
+        J_fd = np.stack([(P.residual(x + h * e) - P.residual(x - h * e)) / (2 * h) for e in np.eye(2)], axis=1)
+        np.testing.assert_allclose(P.jacobian(x), J_fd, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(P.hessian(x), optim.numerical_hessian(P.residual, P.jacobian, x),
+                                   rtol=1e-5, atol=1e-6)
+        assert P.cost(x) == pytest.approx(0.5 * float(P.residual(x) @ P.residual(x)))
