@@ -209,7 +209,10 @@ def export(root: Path, assignment: str, csv_path: Path) -> int:
     status_path = root / "autograded" / STATUS_NAME.format(assignment=assignment)
     status = json.loads(status_path.read_text()) if status_path.exists() else {}
     with Gradebook(coursedir.db_url, coursedir.course_id) as gb:
-        a = gb.find_assignment(assignment)
+        try:
+            a = gb.find_assignment(assignment)
+        except MissingEntry:
+            raise SystemExit(f"grade.py: {assignment} is not in the gradebook: run `release {assignment}` first") from None
         cells = [(nb.name, c) for nb in a.notebooks for c in nb.grade_cells]
         labels = {c.name: _label(c.name) for _, c in cells}
         header = (["student_id", "status"] + [f"{labels[c.name]} [{c.max_score:g}]" for _, c in cells]
