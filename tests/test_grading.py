@@ -98,6 +98,7 @@ SUBMISSIONS = {
     "tamper_rebind": dict(answers={"q1_1_answer": REBIND}),
     "tamper_edit": dict(answers={"q1_1_answer": "Z_m = 1.0"}, edit=_edit_test_cell),
     "tamper_delete": dict(answers={"q1_1_answer": "Z_m = 1.0"}, edit=_delete_test_cell),
+    "once_convention": dict(answers={"q2_2_answer": ANSWERS["q2_2_answer"][:-1] + ', method="once")'}),
 }
 EXPECTED = {  # auto-graded marks; None = failed to grade
     "correct": FULL,
@@ -110,6 +111,7 @@ EXPECTED = {  # auto-graded marks; None = failed to grade
     "tamper_rebind": {**FULL, "Q1(1)": 0},
     "tamper_edit": {**FULL, "Q1(1)": 0},
     "tamper_delete": {**FULL, "Q1(1)": 0},
+    "once_convention": FULL,  # by default either convention of Q2(2) earns the marks
 }
 
 
@@ -213,3 +215,25 @@ def test_hidden_tests_are_back_in_the_graded_copy(course):
     assert "BEGIN HIDDEN TESTS" in cell.source and cell.metadata["nbgrader"]["points"] == 10
     status = json.loads((course["root"] / "autograded" / f"{A}.grading-status.json").read_text())
     assert status["kernel_killed"]["status"] == "failed" and status["correct"]["status"] == "graded"
+
+
+def test_instructor_can_mark_one_convention_only(course):
+    """README: set _accept = "exact" in the hidden test of Q2(2), release again, autograde again.
+
+    Runs last: it changes the course directory's gradebook (only this student is graded again)."""
+    root = course["root"]
+    src = root / "solutions" / A / f"{A}.ipynb"
+    nb = nbformat.read(src, as_version=4)
+    cell = _cell(nb, "q2_2")
+    assert cell.source.count('_accept = "either"') == 1
+    cell.source = cell.source.replace('_accept = "either"', '_accept = "exact"')
+    nbformat.write(nb, src)
+    _grade(root, "release", A)
+    assert (root / "exercises" / A / f"{A}.ipynb").read_bytes() == (ROOT / "exercises" / A / f"{A}.ipynb").read_bytes()
+    _grade(root, "autograde", A, "once_convention")
+    _grade(root, "export", A, str(root / "grades_exact.csv"))
+    with open(root / "grades_exact.csv", newline="", encoding="utf-8") as fh:
+        row = {r["student_id"]: r for r in csv.DictReader(fh)}["once_convention"]
+    marks = {k.split(" [")[0]: float(v) for k, v in row.items() if k.startswith("Q") and v}
+    # Q2(2) now earns nothing; Q2(3) and Q2(4) still follow through from the student's own answer
+    assert marks == {**FULL, "Q2(2)": 0}
