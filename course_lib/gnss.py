@@ -307,17 +307,19 @@ def pr_sigmas(meas: GnssMeasurements, weighting: str = "sigma") -> np.ndarray:
 
 # ---- WLS positioning per epoch (derived in notebooks/08_gnss_positioning.ipynb) -----------------
 
-class GnssEpochError(ValueError):
-    """An epoch cannot be solved (too few satellites, NaN input, singular geometry); `.epoch` says which."""
-
-    def __init__(self, epoch: int, message: str):
-        super().__init__(f"epoch {epoch}: {message}")
-        self.epoch = epoch
-
-
 OK, TOO_FEW, SINGULAR, NOT_CONVERGED, BAD_INPUT = 0, 1, 2, 3, 4
 STATUS_NAMES = {OK: "ok", TOO_FEW: "too few satellites", SINGULAR: "singular geometry",
                 NOT_CONVERGED: "not converged", BAD_INPUT: "bad input"}
+
+
+class GnssEpochError(ValueError):
+    """An epoch cannot be solved; `.epoch` says which, `.status` why (TOO_FEW, SINGULAR,
+    NOT_CONVERGED or BAD_INPUT)."""
+
+    def __init__(self, epoch: int, message: str, status: int = BAD_INPUT):
+        super().__init__(f"epoch {epoch}: {message}")
+        self.epoch = epoch
+        self.status = status
 
 
 @dataclass
@@ -404,9 +406,9 @@ def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", eleva
     systems_all = meas.systems
     present = np.unique(meas.system[rows])
     n_unknown = 3 + present.size
-    if rows.size < max(n_unknown, 4):
-        raise GnssEpochError(k, f"{rows.size} usable satellite(s) for {max(n_unknown, 4)} unknowns (position and "
-                                f"{present.size} clock bias(es)); at least {max(n_unknown, 4)} are needed")
+    if rows.size < n_unknown:
+        raise GnssEpochError(k, f"{rows.size} usable satellite(s) for {n_unknown} unknowns (position and "
+                                f"{present.size} clock bias(es)); at least {n_unknown} are needed", TOO_FEW)
     sys_cols = np.searchsorted(present, meas.system[rows])
     sigma = sigma_all[rows]
     residual, jacobian, h_and_J = _pr_problem(meas, rows, sys_cols, sigma)
@@ -427,25 +429,20 @@ def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", eleva
     res = optim.gauss_newton(residual, jacobian, x_start, max_iter=max_iter, xtol=xtol, tol=0.0, rtol=1e-14)
     if not res.converged:
         code = SINGULAR if "singular" in res.message else NOT_CONVERGED
-        err = GnssEpochError(k, f"{STATUS_NAMES[code]}: Gauss-Newton stopped ({res.message})")
-        err.status = code
-        raise err
+        raise GnssEpochError(k, f"{STATUS_NAMES[code]}: Gauss-Newton stopped ({res.message})", code)
     x = res.x
     h_m = float(np.linalg.norm(x[:3])) - 6_371_000.0
     if not (height_range_m[0] <= h_m <= height_range_m[1]):
         # an exactly determined or badly conditioned epoch can converge to the second root of the
         # range equations, thousands of kilometres away: report it instead of returning it
-        err = GnssEpochError(k, f"Gauss-Newton converged to an implausible position ({h_m / 1000:.0f} km from the "
-                                f"mean Earth surface, {rows.size} satellites for {n_unknown} unknowns)")
-        err.status = NOT_CONVERGED
-        raise err
+        raise GnssEpochError(k, f"Gauss-Newton converged to an implausible position ({h_m / 1000:.0f} km from the "
+                                f"mean Earth surface, {rows.size} satellites for {n_unknown} unknowns)", NOT_CONVERGED)
     J = jacobian(x)
     JtJ = J.T @ J
     s = np.linalg.svd(J, compute_uv=False)
     if s[-1] <= 1e-10 * s[0]:
-        err = GnssEpochError(k, f"singular geometry (condition number of J {s[0] / max(s[-1], 1e-300):.3g})")
-        err.status = SINGULAR
-        raise err
+        raise GnssEpochError(k, f"singular geometry (condition number of J {s[0] / max(s[-1], 1e-300):.3g})",
+                             SINGULAR)
     Sigma_x = np.linalg.inv(JtJ)
     bias = np.full(systems_all.size, np.nan)
     bias[np.searchsorted(systems_all, present)] = x[3:]
@@ -503,7 +500,7 @@ def wls(meas: GnssMeasurements, *, weighting: str = "sigma", elevation_mask_deg:
             sol = wls_epoch(meas, k, weighting=weighting, elevation_mask_deg=elevation_mask_deg,
                             x0=x_prev if warm_start else None, max_iter=max_iter)
         except GnssEpochError as exc:
-            status[k] = getattr(exc, "status", TOO_FEW if "usable satellite" in str(exc) else BAD_INPUT)
+            status[k] = exc.status
             message[k] = str(exc)
             x_prev = None
             continue

@@ -248,8 +248,21 @@ def test_singular_geometry_is_reported(canyon):
     meas = canyon.meas.copy()
     sl = meas.rows_of(0)
     meas.pos_sv_ecef_m[sl] = meas.pos_sv_ecef_m[sl.start]   # every satellite at one place
-    with pytest.raises(gnss.GnssEpochError, match="epoch 0: singular"):
+    with pytest.raises(gnss.GnssEpochError, match="epoch 0: singular") as info:
         gnss.wls_epoch(meas, 0)
+    assert info.value.status == gnss.SINGULAR
+    assert gnss.wls(meas.select_epochs(0, 2)).status.tolist() == [gnss.SINGULAR, gnss.OK]
+
+
+def test_a_solution_far_from_the_earth_is_reported(canyon):
+    # pseudoranges off by thousands of km each (a common offset would go into the clock) fit a
+    # point thousands of km from the surface: report it, do not return it
+    meas = canyon.meas.copy()
+    sl = meas.rows_of(4)
+    meas.pr_m[sl] += np.random.default_rng(1).uniform(-3e6, 3e6, sl.stop - sl.start)
+    with pytest.raises(gnss.GnssEpochError, match="epoch 4: .*implausible position") as info:
+        gnss.wls_epoch(meas, 4)
+    assert info.value.status == gnss.NOT_CONVERGED
 
 
 def test_other_bad_inputs(canyon):
