@@ -227,3 +227,14 @@ def test_imu_hook():
 def test_bad_configuration(kwargs, match):
     with pytest.raises((ValueError, TypeError), match=match):
         scenarios.build(1, **kwargs)
+
+
+def test_sky_view_and_measurement_rows_agree(canyon):
+    m, S = canyon.meas, canyon.sky
+    tracked = np.isin(S.status, (SkyView.LOS, SkyView.NLOS))
+    np.testing.assert_array_equal(tracked.sum(axis=1), m.satellites_per_epoch())
+    assert np.all(m.el_deg >= canyon.config.elevation_mask_deg)
+    col = {name: j for j, name in enumerate(S.sv)}
+    status_of_row = S.status[m.epoch, [col[v] for v in m.sv]]
+    np.testing.assert_array_equal(status_of_row == SkyView.NLOS, m.truth_nlos)
+    assert m.cn0_dbhz.min() >= canyon.config.cn0_min_dbhz
