@@ -288,20 +288,21 @@ def sigma_pr_elevation(el_deg, *, a_m: float = 0.5, b_m: float = 0.5):
 WEIGHTINGS = ("sigma", "cn0_el", "elevation", "equal")
 
 
-def pr_sigmas(meas: GnssMeasurements, weighting: str = "sigma") -> np.ndarray:
-    """Pseudorange 1-sigma per row [m] for WLS weights W = diag(1 / sigma^2).
+def pr_sigmas(meas: GnssMeasurements, weighting: str = "sigma", rows=None) -> np.ndarray:
+    """Pseudorange 1-sigma per row [m] for WLS weights W = diag(1 / sigma^2) (of `rows`, default all).
 
     "sigma": the measurements' own sigma_pr_m; "cn0_el": sigma_pr_model(el, C/N0);
     "elevation": sigma_pr_elevation(el); "equal": 1 m for every row (ordinary least squares).
     """
+    sel = slice(None) if rows is None else rows
     if weighting == "sigma":
-        return meas.sigma_pr_m
+        return meas.sigma_pr_m[sel]
     if weighting == "cn0_el":
-        return sigma_pr_model(meas.el_deg, meas.cn0_dbhz)
+        return sigma_pr_model(meas.el_deg[sel], meas.cn0_dbhz[sel])
     if weighting == "elevation":
-        return sigma_pr_elevation(meas.el_deg)
+        return sigma_pr_elevation(meas.el_deg[sel])
     if weighting == "equal":
-        return np.ones(meas.n_rows)
+        return np.ones(meas.el_deg[sel].shape[0])
     raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
 
 
@@ -398,8 +399,8 @@ def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", eleva
     rows = rows[np.isfinite(meas.pr_m[rows])]
     if elevation_mask_deg is not None:
         rows = rows[~(meas.el_deg[rows] < elevation_mask_deg)]
-    sigma_all = pr_sigmas(meas, weighting)
-    for name, arr in (("pos_sv_ecef_m", meas.pos_sv_ecef_m[rows]), ("sigma_pr_m", sigma_all[rows])):
+    sigma = pr_sigmas(meas, weighting, rows)
+    for name, arr in (("pos_sv_ecef_m", meas.pos_sv_ecef_m[rows]), ("sigma_pr_m", sigma)):
         bad = ~np.all(np.isfinite(np.reshape(arr, (rows.size, -1))), axis=1)
         if np.any(bad):
             raise GnssEpochError(k, f"{name} is NaN for satellite {meas.sv[rows[bad][0]]} (row {rows[bad][0]})")
@@ -410,7 +411,6 @@ def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", eleva
         raise GnssEpochError(k, f"{rows.size} usable satellite(s) for {n_unknown} unknowns (position and "
                                 f"{present.size} clock bias(es)); at least {n_unknown} are needed", TOO_FEW)
     sys_cols = np.searchsorted(present, meas.system[rows])
-    sigma = sigma_all[rows]
     residual, jacobian, h_and_J = _pr_problem(meas, rows, sys_cols, sigma)
     if x0 is None:
         x_start = np.zeros(n_unknown)
