@@ -143,7 +143,8 @@ def elevation_azimuth(pos_rx_ecef_m, pos_sv_ecef_m):
     The line of sight d = p_sat - p_rx is rotated into the receiver's own ENU frame (geodetic
     latitude and longitude of p_rx): el = atan2(u, sqrt(e^2 + n^2)), az = atan2(e, n) in [0, 360)
     (clockwise from North). pos_rx_ecef_m (3,) or (K, 3), pos_sv_ecef_m (K, 3) [m];
-    returns el_deg (K,), az_deg (K,).
+    returns el_deg (K,), az_deg (K,). Any shapes that broadcast work, e.g. receivers (N, 1, 3)
+    with satellites (N, S, 3) give (N, S), converting each receiver once.
     """
     p_rx = _as_xyz("pos_rx_ecef_m", pos_rx_ecef_m)
     p_sv = _as_xyz("pos_sv_ecef_m", pos_sv_ecef_m)

@@ -359,7 +359,9 @@ def default_constellation(t0_s: float = 0.0) -> Constellation:
 
 def satellites_at_transmit(const: Constellation, t_rx_s, pos_rx_ecef_m, passes: int = 2):
     """Satellite states at transmit time t_rx - tau, tau = ||p_sat(t_rx - tau) - p_rx|| / c, by
-    fixed-point passes (tau is about 0.07 s; two passes leave under 1e-9 s). Each state is in the
+    fixed-point passes (tau is about 0.07 s; one pass leaves it 2e-7 s off, two under 1e-13 s: the
+    pseudoranges are computed from the positions returned, so this only labels the transmit time).
+    Each state is in the
     ECEF frame of its own transmit time, which the Sagnac term of course_lib.gnss.geometric_range
     corrects. t_rx_s (N,), pos_rx_ecef_m (N, 3) -> pos [m], vel [m/s] (N, S, 3)."""
     t = np.asarray(t_rx_s, dtype=float)[:, None]
@@ -588,9 +590,7 @@ def build(seed: int = 2021, config: ScenarioConfig | None = None, **overrides) -
     v_rx = traj.vel_ecef_mps
     pos_sv, vel_sv = satellites_at_transmit(const, t, p_rx)
 
-    el_deg, az_deg = geodesy.elevation_azimuth(np.broadcast_to(p_rx[:, None, :], pos_sv.shape).reshape(-1, 3),
-                                               pos_sv.reshape(-1, 3))
-    el_deg, az_deg = el_deg.reshape(n, S), az_deg.reshape(n, S)
+    el_deg, az_deg = geodesy.elevation_azimuth(p_rx[:, None, :], pos_sv)   # (N, S): one ENU frame per epoch
     above = (el_deg >= cfg.elevation_mask_deg) & np.isin(const.system, systems)[None, :]
     if cfg.canyon:
         blocked, nlos, excess = _canyon(traj, cfg, seed, el_deg, az_deg)
