@@ -741,7 +741,8 @@ def load_rinex(obs_path, nav_paths, truth_path=None, *, el_mask_deg: float = 15.
     Corrections are evaluated at `approx_pos_ecef_m` (default: the file's APPROX POSITION XYZ),
     which is enough for elevation, Klobuchar and Saastamoinen over a few km (see notebook 14).
     sigma_pr_m = gogps_sigma(el, C/N0, sigma0_pr_m), sigma_prr_mps = gogps_sigma(el, C/N0, sigma0_prr_mps).
-    meta holds the clock jumps (epoch index, n ms), the approximate position and the file names.
+    meta holds the clock jumps (epoch index, n ms), the approximate position, the file names and
+    the time spans read (tow_range_s for read_rinex_obs, nav_t_range_gps_s for the ephemeris).
     """
     obs_path = _existing_file(obs_path, "RINEX observation")
     if isinstance(nav_paths, (str, Path)):
@@ -847,6 +848,8 @@ def load_rinex(obs_path, nav_paths, truth_path=None, *, el_mask_deg: float = 15.
         sigma_prr_mps=gogps_sigma(el, cn0, sigma0_prr_mps), cn0_dbhz=cn0, el_deg=el, az_deg=az,
         tow_s=tow,
         meta=dict(source=obs_path.name, nav=[p.name for p in nav_paths], approx_pos_ecef_m=p0,
+                  tow_range_s=None if tow_range_s is None else tuple(float(v) for v in tow_range_s),
+                  nav_t_range_gps_s=(float(t_gps[0]), float(t_gps[-1])),
                   el_mask_deg=el_mask_deg, gps_week=int(t_gps[0] // SECONDS_PER_WEEK),
                   clock_jumps=[(int(k), int(jumps[k])) for k in jump_epochs],
                   clock_jumps_repaired=bool(repair_clock_jumps)))

@@ -232,6 +232,39 @@ def test_tst_wls_table_figure(tst):
     assert stats["availability"] == 1.0
 
 
+@pytest.fixture(scope="module")
+def tst_figures(tst):
+    """The figures of benchmarks/urban_canyon.py, with course_lib defaults."""
+    from course_lib import fgo, kalman
+
+    err = lambda p: gnss.error_stats(gnss.horizontal_errors_m(p, tst.truth_pos_ecef_m))
+    cfg = fgo.GnssFgoConfig(loss="huber", use_doppler=True)
+    out = {"WLS": err(gnss.wls(tst).pos_ecef_m), "EKF": err(kalman.gnss_ekf(tst).x[:, 0:3]),
+           "FGO": err(fgo.solve_gnss(tst, cfg).x[:, 0:3])}
+    out["windows"] = [err(fgo.sliding_window(tst, w, cfg).x[:, 0:3])["mean_m"] for w in (1, 5, 10, 30)]
+    out["windows"].append(out["FGO"]["mean_m"])
+    return out
+
+
+def test_tst_table_targets(tst_figures):
+    """Wen & Hsu Table 1 reproduced with library defaults: EKF below WLS, batch FGO at most 9.0 m
+    mean (paper 9.45 m) with its worst epoch below 35 m (paper 31.94 m). Measured: WLS 17.3,
+    EKF 5.9, FGO 5.9 m mean, FGO max 18.6 m."""
+    f = tst_figures
+    assert f["EKF"]["mean_m"] < f["WLS"]["mean_m"]
+    assert f["FGO"]["mean_m"] <= 9.0
+    assert f["FGO"]["max_m"] < 35.0
+    assert all(f[k]["availability"] == 1.0 for k in ("WLS", "EKF", "FGO"))
+
+
+def test_tst_window_table_monotone(tst_figures):
+    """Causal sliding-window FGO of 1, 5, 10, 30 epochs, then the batch: each no worse than the
+    previous by more than 0.3 m (measured 6.68, 6.35, 6.33, 6.41, 5.94 m)."""
+    w = tst_figures["windows"]
+    assert all(b <= a + 0.3 for a, b in zip(w, w[1:])), w
+    assert w[-1] < w[0]
+
+
 # ---- GSDC smartphone readers ----------------------------------------------------------------------
 
 def test_gsdc_device_gnss_reader():
