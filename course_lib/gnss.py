@@ -46,7 +46,8 @@ class GnssMeasurements:
       epoch          epoch index in [0, N) of the row (non-decreasing)
       sv             satellite identifier, e.g. "G05", "C14"
       system         constellation code (GPS=0, BDS=1)
-      pos_sv_ecef_m  satellite position at transmit time, ECEF at reception time [m] (K, 3)
+      pos_sv_ecef_m  satellite position at transmit time, in the ECEF frame of transmit time [m] (K, 3)
+                     (the Sagnac term of the models accounts for the Earth turning during the flight)
       vel_sv_ecef_mps satellite velocity, ECEF [m/s] (K, 3)
       pr_m           corrected pseudorange [m] (sat clock, iono, tropo removed); NaN = missing
       prr_mps        corrected pseudorange rate [m/s] (from Doppler; sat clock drift removed); NaN = missing
