@@ -464,7 +464,8 @@ class FactorGraph:
         cc = np.zeros((F, q)) if c is None else np.einsum("fij,fj->fi", W, c)
         return self.add_linear(name, cols, M, cc, q, loss, epochs=k)
 
-    def add_constant_velocity(self, t_s, accel_psd_ecef, *, loss=None, epochs=None, Q=None) -> _Kind:
+    def add_constant_velocity(self, t_s, accel_psd_ecef, *, loss=None, epochs=None, Q=None, _c=None,
+                              _name: str = "constant velocity") -> _Kind:
         """Constant-velocity motion factors between consecutive epochs k, k+1.
 
         [p; v]_{k+1} = F [p; v]_k + w,  F = [[I, dt I], [0, I]],  w ~ N(0, Q(dt)) with Q of white
@@ -478,6 +479,7 @@ class FactorGraph:
         t = as_array("t_s", t_s, shape=(self.N,))
         k = np.arange(self.N - 1) if epochs is None else self._epochs("constant velocity", epochs)
         k = k[k < self.N - 1]
+        name, c = _name, (None if _c is None else _c[k])
         dt = t[k + 1] - t[k]
         if np.any(dt <= 0):
             raise ValueError(f"t_s must increase: dt = {dt[dt <= 0][0]} at epoch {k[dt <= 0][0]}")
@@ -487,7 +489,20 @@ class FactorGraph:
         Ws, As = self._per_dt(dt, lambda d: (white_acceleration_q(d, S3) if Qfix is None else Qfix, np.block(
             [[np.eye(3), d * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])), "constant velocity",
             key=tuple(np.round(S3 if Qfix is None else Qfix, 12).ravel()) + (Qfix is None,))
-        return self._between("constant velocity", k, self.layout.indices("posvel"), As, Ws, loss=loss)
+        return self._between(name, k, self.layout.indices("posvel"), As, Ws, loss=loss, c=c)
+
+    def add_imu(self, t_s, dp_ecef_m, dv_ecef_mps, accel_psd_ecef, *, loss=None) -> _Kind:
+        """IMU between-factors from mechanized increments (GNSS/INS), between every k, k+1:
+
+            p_{k+1} = p_k + dt v_k + dp_k + w_p,   v_{k+1} = v_k + dv_k + w_v
+
+        dp_k, dv_k (N-1, 3) [m, m/s]: what the strapdown INS integrates from k to k+1 starting at
+        p = v = 0 (imu_increments); w ~ N(0, white_acceleration_q(dt, S)) with S = accel_psd_ecef
+        [m^2/s^3], the PSD of the increments' errors (accelerometer noise plus what attitude and
+        bias errors add). The constant-velocity factor is the same with dp = dv = 0."""
+        dp = as_array("dp_ecef_m", dp_ecef_m, shape=(self.N - 1, 3))
+        dv = as_array("dv_ecef_mps", dv_ecef_mps, shape=(self.N - 1, 3))
+        return self.add_constant_velocity(t_s, accel_psd_ecef, loss=loss, _c=np.hstack([dp, dv]), _name="IMU")
 
     @staticmethod
     def _per_dt(dt, make, name, key=()):
@@ -1103,14 +1118,15 @@ def build_gnss_graph(meas: gnss.GnssMeasurements, config: GnssFgoConfig | None =
 
 
 def solve_gnss(meas: gnss.GnssMeasurements, config: GnssFgoConfig | None = None, *, method: str = "lm",
-               x0=None, max_iter: int = 50, **kw) -> FgoResult:
+               x0=None, max_iter: int = 50, start_from_l2: bool = True, **kw) -> FgoResult:
     """Batch GNSS FGO: build_gnss_graph then solve (all epochs at once: a smoother, not a filter).
 
-    A robust config is started from the L2 solution (Cauchy / Geman-McClure from a poor start
-    lose the inliers too)."""
+    x0 (N, nx): initial states (default: initial_states, i.e. WLS). A robust config is started from
+    the L2 solution (start_from_l2): Cauchy / Geman-McClure from a poor start lose inliers too.
+    The result carries the graph (result.graph)."""
     config = config or GnssFgoConfig()
     G, X0 = build_gnss_graph(meas, config, x0=x0)
-    if config.loss is not None and x0 is None:
+    if config.loss is not None and start_from_l2:
         cfg2 = GnssFgoConfig(**{**config.__dict__, "loss": None})
         G2, _ = build_gnss_graph(meas, cfg2, x0=X0)
         X0 = solve(G2, X0, method=method, max_iter=max_iter, covariance=False).x
@@ -1251,3 +1267,148 @@ def sliding_window(meas: gnss.GnssMeasurements, window: int, config: GnssFgoConf
     lagged[start:] = Xw
     return SlidingWindowResult(x=out, layout=layout, Sigma=Sig, iterations=iters, window=W, x_lagged=lagged,
                                last=last)
+
+
+# ---- the EKF-vs-FGO experiment (notebook 13, benchmarks/ekf_vs_fgo.py) ----------------------------
+
+ROBUST_CONFIG = dict(loss="cauchy", loss_k=2.3849)
+"""The robust kernel of the comparison: Cauchy on the pseudorange factors (started from L2)."""
+
+
+def window_study(meas: gnss.GnssMeasurements, *, windows=(5, 10, 30), config: GnssFgoConfig | None = None,
+                 lagged: bool = True, x0=None) -> dict:
+    """Positions (N, 3) of the paper's window table: EKF, FGO window 1 with one iteration, window 1
+    iterated, the given windows, and the batch; every FGO with `config` (default: Cauchy).
+
+    lagged=True reports each epoch when it leaves the window (a fixed-lag smoother, as windowed FGO
+    is used for smoothing); the causal (newest-state) estimates are returned under '... causal'.
+    The EKF is course_lib.kalman.gnss_ekf with its defaults (the same process and noise models)."""
+    from .kalman import gnss_ekf
+
+    config = config or GnssFgoConfig(**ROBUST_CONFIG)
+    out = {"EKF": gnss_ekf(meas).pos_ecef_m}
+    layout = config.layout(meas)
+    X0 = initial_states(meas, layout) if x0 is None else x0
+    for label, W, it in [("FGO window 1, 1 iteration", 1, 1), ("FGO window 1, iterated", 1, 20)] + \
+            [(f"FGO window {w}", w, 20) for w in windows]:
+        s = sliding_window(meas, W, config, x0=X0, max_iter=it)
+        out[label] = s.pos_lagged_ecef_m if lagged else s.pos_ecef_m
+        if W > 1:
+            out[label + " causal"] = s.pos_ecef_m
+    out["FGO batch"] = solve_gnss(meas, config, x0=X0, covariance=False).pos_ecef_m
+    return out
+
+
+def gain_split(meas: gnss.GnssMeasurements, *, config: GnssFgoConfig | None = None, x0=None,
+               wls_result=None) -> dict:
+    """Positions (N, 3) separating the two sources of FGO's gain over WLS:
+    'WLS'; 'robust only' (robust kernel, no factor between epochs: epoch-by-epoch robust WLS);
+    'time only' (motion, clock and Doppler factors, L2); 'robust + time' (the full graph)."""
+    config = config or GnssFgoConfig(**ROBUST_CONFIG)
+    layout = config.layout(meas)
+    X0 = initial_states(meas, layout) if x0 is None else x0
+    w = gnss.wls(meas) if wls_result is None else wls_result
+    l2 = solve_gnss(meas, GnssFgoConfig(**{**config.__dict__, "loss": None}), x0=X0, covariance=False)
+    return {"WLS": w.pos_ecef_m,
+            "robust only": _epochwise_robust(meas, config, X0, layout),
+            "time only": l2.pos_ecef_m,
+            "robust + time": solve_gnss(meas, config, x0=l2.x, covariance=False, start_from_l2=False).pos_ecef_m}
+
+
+def _epochwise_robust(meas, config, X0, layout) -> np.ndarray:
+    """Robust pseudorange-only estimate of every epoch on its own (no factor between epochs):
+    epochs with fewer than 3 + (constellations seen) satellites are NaN; a constellation absent
+    from an epoch gets a weak prior on its bias there."""
+    lay = StateLayout(n_sys=layout.n_sys, velocity=False, drift=False, systems=layout.systems)
+    N = meas.n_epochs
+    usable = np.isfinite(meas.pr_m)
+    n_sat = np.bincount(meas.epoch[usable], minlength=N)
+    sys_seen = np.zeros((N, lay.n_sys), bool)
+    s_idx = np.searchsorted(np.asarray(lay.systems), meas.system[usable])
+    sys_seen[meas.epoch[usable], s_idx] = True
+    ok = n_sat >= 3 + sys_seen.sum(axis=1)
+    G = FactorGraph(N, lay)
+    G.add_pseudorange(meas, rows=ok[meas.epoch], loss=config.loss_fn())
+    X = np.zeros((N, lay.nx))
+    X[:, 0:3] = X0[:, 0:3]
+    X[:, lay.bias] = X0[:, layout.bias]
+    for s in range(lay.n_sys):
+        e = np.flatnonzero(~sys_seen[:, s] | ~ok)
+        if e.size:
+            G.add_prior(e, [lay.bias.start + s], X[e, lay.bias.start + s][:, None], 1e6, name=f"weak prior b{s}")
+    e = np.flatnonzero(~ok)
+    if e.size:
+        G.add_prior(e, "pos", X[e, 0:3], 1e6, name="weak position prior")
+    pos = solve(G, X, covariance=False).x[:, 0:3].copy()
+    pos[~ok] = np.nan
+    return pos
+
+
+def _observable_each_epoch(meas, layout) -> bool:
+    return bool(np.all(meas.satellites_per_epoch() >= 3 + layout.n_sys))
+
+
+# ---- GNSS/INS --------------------------------------------------------------------------------------
+
+def imu_increments(imu_meas, t_s, att_rpy_rad, b_accel_mps2, b_gyro_radps, origin_lla):
+    """Mechanized increments between GNSS epochs: (dp_ecef_m, dv_ecef_mps), each (N-1, 3).
+
+    From epoch k to k+1 the strapdown INS of course_lib.ins (flat Earth, ENU at origin_lla) runs
+    from p = v = 0 with the attitude att_rpy_rad[k] and the IMU corrected by the biases b_accel[k],
+    b_gyro[k] (e.g. the estimates of the closed-loop GNSS/INS filter), trapezoidal samples as in
+    ins.mechanize; the ENU increments are rotated to ECEF. imu_meas: ins.ImuMeasurements whose
+    samples include every GNSS epoch t_s (N,)."""
+    from . import geodesy, ins
+
+    t_imu = np.asarray(imu_meas.t_s, dtype=float)
+    t = as_array("t_s", t_s, ndim=1)
+    idx = np.clip(np.searchsorted(t_imu, t - 1e-6), 0, t_imu.size - 1)
+    if np.any(np.abs(t_imu[idx] - t) > 1e-6):
+        raise ValueError("imu_increments: every GNSS epoch must coincide with an IMU sample (1 us)")
+    N = t.size
+    att = as_array("att_rpy_rad", att_rpy_rad, shape=(N, 3))
+    ba = as_array("b_accel_mps2", b_accel_mps2, shape=(N, 3))
+    bg = as_array("b_gyro_radps", b_gyro_radps, shape=(N, 3))
+    g = imu_meas.g_mps2
+    dp, dv = np.zeros((N - 1, 3)), np.zeros((N - 1, 3))
+    for k in range(N - 1):
+        i0, i1 = idx[k], idx[k + 1]
+        f, w = ins.correct_imu(imu_meas.f_body_mps2[i0:i1 + 1], imu_meas.omega_body_radps[i0:i1 + 1],
+                               b_accel_mps2=ba[k], b_gyro_radps=bg[k])
+        f_mid = (0.5 * (f[1:] + f[:-1])).tolist()
+        w_mid = (0.5 * (w[1:] + w[:-1])).tolist()
+        dts = np.diff(t_imu[i0:i1 + 1]).tolist()
+        s = ins.NavState(np.zeros(3), np.zeros(3), att[k])
+        for j in range(len(dts)):
+            s = ins.strapdown_step(s, f_mid[j], w_mid[j], dts[j], g_mps2=g)
+        dp[k], dv[k] = s.pos_enu_m, s.vel_enu_mps
+    R = geodesy.rot_enu_ecef(origin_lla[0], origin_lla[1])
+    return dp @ R, dv @ R
+
+
+def solve_gnss_ins(meas: gnss.GnssMeasurements, dp_ecef_m, dv_ecef_mps, config: GnssFgoConfig | None = None, *,
+                   imu_psd_enu_m2ps3=(0.05, 0.05, 0.05), x0=None, **kw) -> FgoResult:
+    """Tightly coupled GNSS/INS FGO: pseudorange + Doppler + clock factors as in build_gnss_graph,
+    with IMU between-factors (add_imu, increments from imu_increments) instead of the
+    constant-velocity model. imu_psd_enu_m2ps3: PSD (E, N, U) of the increments' errors. A robust
+    config starts from the L2 solution."""
+    config = config or GnssFgoConfig(**ROBUST_CONFIG)
+    layout = config.layout(meas)
+    X0 = initial_states(meas, layout) if x0 is None else as_array("x0", x0, shape=(meas.n_epochs, layout.nx))
+    S = _accel_psd_ecef(GnssFgoConfig(accel_psd_enu_m2ps3=tuple(imu_psd_enu_m2ps3)), X0[0, 0:3])
+
+    def graph(loss):
+        G = FactorGraph(meas.n_epochs, layout)
+        G.add_pseudorange(meas, loss=loss)
+        G.add_pseudorange_rate(meas, loss=loss if config.robust_doppler else None)
+        G.add_imu(meas.t_s, dp_ecef_m, dv_ecef_mps, S)
+        G.add_clock(meas.t_s, config.bias_psd_m2ps, config.drift_psd_m2ps3, isb_psd_m2ps=config.isb_psd_m2ps,
+                    break_bias_after=_clock_jumps(meas.t_s, X0, layout, config.clock_jump_m))
+        return G
+
+    if config.loss is not None:
+        X0 = solve(graph(None), X0, covariance=False).x
+    G = graph(config.loss_fn())
+    res = solve(G, X0, **kw)
+    res.graph = G
+    return res

@@ -186,7 +186,7 @@ def _fd_check(G, x, h_pos=1e-2, rel=1e-5):
 
 @pytest.mark.parametrize("kind", ["pseudorange", "pseudorange rate", "frozen pseudorange rate",
                                   "constant velocity", "clock", "clock with jump", "Doppler velocity",
-                                  "prior", "marginal prior"])
+                                  "prior", "marginal prior", "IMU"])
 def test_jacobian_matches_finite_differences(kind):
     meas = simulate(3, 6, seed=2, two_systems=True)
     layout = fgo.StateLayout.for_measurements(meas, velocity=kind != "Doppler velocity")
@@ -207,12 +207,33 @@ def test_jacobian_matches_finite_differences(kind):
         G.add_doppler_velocity(meas.t_s, meas.truth_vel_ecef_mps, np.diag([0.1, 0.2, 0.3]))
     elif kind == "prior":
         G.add_prior([0, 2], "posvel", np.zeros(6), np.diag(np.arange(1.0, 7.0)))
+    elif kind == "IMU":
+        G.add_imu(meas.t_s, np.ones((2, 3)), -np.ones((2, 3)), np.diag([0.1, 0.2, 0.3]))
     elif kind == "marginal prior":
         A = np.random.default_rng(0).normal(size=(layout.nx, layout.nx))
         G.add_prior(1, "all", np.ones(layout.nx), A @ A.T + np.eye(layout.nx))
     G._finalize_loose()
     x = start_near_truth(meas, layout)
     assert _fd_check(G, x) < 1e-5, kind
+
+
+def test_imu_factor_with_zero_increments_is_the_constant_velocity_factor():
+    meas = simulate(4, 6)
+    layout = fgo.StateLayout()
+    x = start_near_truth(meas, layout).ravel()
+    Ga, Gb = fgo.FactorGraph(4, layout), fgo.FactorGraph(4, layout)
+    Ga.add_imu(meas.t_s, np.zeros((3, 3)), np.zeros((3, 3)), 0.4)
+    Gb.add_constant_velocity(meas.t_s, 0.4)
+    Ga._finalize_loose(), Gb._finalize_loose()
+    np.testing.assert_allclose(Ga.residual(x), Gb.residual(x), rtol=1e-12, atol=1e-12)
+    # and an increment shifts the prediction: p_{k+1} - p_k - dt v_k = dp makes those rows vanish
+    X = x.reshape(4, 8).copy()
+    dp = X[1:, :3] - X[:-1, :3] - X[:-1, 3:6]
+    dv = X[1:, 3:6] - X[:-1, 3:6]
+    Gc = fgo.FactorGraph(4, layout)
+    Gc.add_imu(meas.t_s, dp, dv, 0.4)
+    Gc._finalize_loose()
+    np.testing.assert_allclose(Gc.residual(X.ravel()), 0.0, atol=1e-6)
 
 
 def test_robust_weighted_jacobian_matches_finite_differences():
