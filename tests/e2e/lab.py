@@ -57,7 +57,11 @@ def _copy_course(dest: Path) -> None:
         if (ROOT / name).is_dir():
             shutil.copytree(ROOT / name, dest / name, ignore=ignore)
     shutil.copy2(ROOT / "nbgrader_config.py", dest / "nbgrader_config.py")
-    # nbgrader_config.py sets CourseDirectory.root to its own folder: the copy is its own course.
+    # nbgrader_config.py sets CourseDirectory.root to its own folder: the copy is its own course,
+    # with its own exchange (release/collect) folder instead of the system-wide default.
+    (dest / "exchange").mkdir()
+    with open(dest / "nbgrader_config.py", "a") as f:
+        f.write(f"\nc.Exchange.root = {str(dest / 'exchange')!r}\n")
 
 
 class LabServer:
@@ -87,6 +91,8 @@ class LabServer:
             JUPYTER_PLATFORM_DIRS="1",
             OPENBLAS_NUM_THREADS="1",
             PYTHONDONTWRITEBYTECODE="1",
+            # as in an activated venv: the formgrader runs the venv's `alembic` executable
+            PATH=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]),
         )
         env.pop("MPLBACKEND", None)  # kernels keep their inline backend
         data = _shared_data_dir()
