@@ -404,47 +404,26 @@ class BroadcastEphemeris:
 
 
 def _records_from_nav(nav, name: str) -> dict:
-    sv_all = [str(s) for s in nav.sv.values]
-    toc_all = _gps_seconds(nav.time.values)
-    out = {k: [] for k in ("sv", "system", "prn", "toe_s", "toc_s", "healthy", "tgd_s")}
-    kep = {k: [] for k in _KEPLER}
-    for j, sv_name in enumerate(sv_all):
-        base = sv_name.split("_")[0]  # georinex names a duplicate record "C05_1"
-        if base[0] not in "GC":
-            continue
-        system = GPS if base[0] == "G" else BDS
-        sqrt_a = nav["sqrtA"].values[:, j]
-        rows = np.flatnonzero(np.isfinite(sqrt_a) & (sqrt_a > 0))
-        for i in rows:
-            vals = {k: float(nav[k].values[i, j]) for k in _KEPLER}
-            if system == GPS:
-                week = float(nav["GPSWeek"].values[i, j])
-                health = float(nav["health"].values[i, j])
-                tgd = float(nav["TGD"].values[i, j])
-            else:
-                week = float(nav["BDTWeek"].values[i, j]) + BDT_WEEK_OFFSET
-                health = float(nav["SatH1"].values[i, j])
-                tgd = float(nav["TGD1"].values[i, j])
-            toc = toc_all[i]  # the epoch of a BeiDou record is written in BDT
-            toe = week * SECONDS_PER_WEEK + vals["Toe"] if np.isfinite(week) else np.nan
-            if not np.isfinite(toe) or abs(toe - toc) > SECONDS_PER_WEEK / 2:  # week number ambiguity
-                toe = toc + ((vals["Toe"] - toc) + SECONDS_PER_WEEK / 2) % SECONDS_PER_WEEK - SECONDS_PER_WEEK / 2
-            out["sv"].append(base)
-            out["system"].append(system)
-            out["prn"].append(int(base[1:]))
-            out["toe_s"].append(toe)
-            out["toc_s"].append(toc)
-            out["healthy"].append(health == 0.0)
-            out["tgd_s"].append(tgd if np.isfinite(tgd) else 0.0)
-            for k in _KEPLER:
-                kep[k].append(vals[k])
-    res = {k: np.asarray(v) for k, v in out.items()}
-    res["sv"] = np.asarray(out["sv"], dtype="<U3")
-    res["system"] = np.asarray(out["system"], dtype=np.int64)
-    res["prn"] = np.asarray(out["prn"], dtype=np.int64)
-    res["healthy"] = np.asarray(out["healthy"], dtype=bool)
-    res["kepler"] = {k: np.asarray(v, dtype=float) for k, v in kep.items()}
-    return res
+    """The GPS and BeiDou records of a georinex navigation Dataset as flat arrays (one per record)."""
+    sv_all = np.asarray([str(s).split("_")[0] for s in nav.sv.values])  # georinex names a duplicate "C05_1"
+    letter = np.asarray([s[0] for s in sv_all])
+    toc_all = _gps_seconds(nav.time.values)  # the epoch of a BeiDou record is written in BDT
+    get = lambda k: nav[k].values if k in nav else np.full((toc_all.size, sv_all.size), np.nan)
+    sqrt_a = get("sqrtA")
+    i, j = np.nonzero(np.isfinite(sqrt_a) & (sqrt_a > 0) & np.isin(letter, ["G", "C"])[None, :])
+    bds = letter[j] == "C"
+    pick = lambda gps_name, bds_name: np.where(bds, get(bds_name)[i, j], get(gps_name)[i, j])
+    week = pick("GPSWeek", "BDTWeek") + np.where(bds, BDT_WEEK_OFFSET, 0)
+    toe_sow = get("Toe")[i, j]
+    toc = toc_all[i]
+    toe = week * SECONDS_PER_WEEK + toe_sow
+    bad = ~np.isfinite(toe) | (np.abs(toe - toc) > SECONDS_PER_WEEK / 2)  # week number missing or ambiguous
+    toe[bad] = (toc + np.mod(toe_sow - toc + SECONDS_PER_WEEK / 2, SECONDS_PER_WEEK) - SECONDS_PER_WEEK / 2)[bad]
+    tgd = pick("TGD", "TGD1")
+    return {"sv": sv_all[j].astype("<U3"), "system": np.where(bds, BDS, GPS).astype(np.int64),
+            "prn": np.asarray([int(s[1:]) for s in sv_all[j]], dtype=np.int64), "toe_s": toe, "toc_s": toc,
+            "healthy": pick("health", "SatH1") == 0.0, "tgd_s": np.where(np.isfinite(tgd), tgd, 0.0),
+            "kepler": {k: np.asarray(get(k)[i, j], dtype=float) for k in _KEPLER}}
 
 
 def _orbit(eph: BroadcastEphemeris, rec: np.ndarray, t_sys_s: np.ndarray):
