@@ -400,6 +400,9 @@ def wls_epoch(meas: GnssMeasurements, k: int, *, weighting: str = "sigma", eleva
     rows = rows[np.isfinite(meas.pr_m[rows])]
     if elevation_mask_deg is not None:
         rows = rows[~(meas.el_deg[rows] < elevation_mask_deg)]
+    if rows.size == 0:
+        raise GnssEpochError(k, "no usable pseudorange (every row of this epoch is missing or masked); "
+                                "at least 4 satellites are needed", TOO_FEW)
     sigma = pr_sigmas(meas, weighting, rows)
     for name, arr in (("pos_sv_ecef_m", meas.pos_sv_ecef_m[rows]), ("sigma_pr_m", sigma)):
         bad = ~np.all(np.isfinite(np.reshape(arr, (rows.size, -1))), axis=1)

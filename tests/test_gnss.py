@@ -279,3 +279,16 @@ def test_other_bad_inputs(canyon):
         gnss.velocity_ls(meas, np.zeros((3, 3)))
     with pytest.raises(ValueError, match="truth_pos_ecef_m must have shape"):
         gnss.horizontal_errors_m(np.zeros((4, 3)), np.zeros((5, 3)))
+
+
+def test_epoch_without_any_pseudorange_is_a_clear_error_and_a_nan_fix():
+    import numpy as np
+
+    from course_lib import gnss, scenarios
+
+    m = scenarios.urban_canyon(duration_s=10.0).meas.copy()
+    m.pr_m[m.rows_of(5)] = np.nan
+    with pytest.raises(gnss.GnssEpochError, match="epoch 5: no usable pseudorange"):
+        gnss.wls_epoch(m, 5)
+    fix = gnss.wls(m)
+    assert np.isnan(fix.pos_ecef_m[5]).all() and np.isfinite(fix.pos_ecef_m[4]).all()
