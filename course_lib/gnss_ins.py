@@ -276,7 +276,7 @@ def closed_loop(imu_meas: ins.ImuMeasurements, fixes: GnssFixes, initial: ins.Na
                 sigma_ba0_mps2: float | None = None, sigma_bg0_radps: float | None = None,
                 cov_rate_hz: float = 10.0, q_scale: float = 1.0,
                 use_velocity: bool = True, gate_probability: float | None = None,
-              max_rejected: int = 5) -> GnssInsResult:
+                max_rejected: int = 5) -> GnssInsResult:
     """Closed-loop (error-state) GNSS/INS KF with feedback of position, velocity, attitude and biases.
 
     imu: the Imu description whose noise densities and bias random walks give Q (times q_scale),
