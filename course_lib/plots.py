@@ -137,3 +137,53 @@ def skyplot(el_deg, az_deg, status=None, labels=None, ax=None, elevation_mask_de
         th = np.linspace(0, 2 * np.pi, 200)
         ax.plot(th, np.full_like(th, 90.0 - elevation_mask_deg), "k--", lw=0.8)
     return ax
+
+
+FACTOR_STYLE = {
+    "pseudorange": ("tab:orange", 1.0), "pseudorange rate": ("tab:purple", -1.0),
+    "constant velocity": ("tab:green", 0.45), "clock": ("tab:gray", -0.45), "clock drift": ("tab:gray", -0.45),
+    "Doppler velocity": ("tab:cyan", 0.45), "position": ("tab:red", 1.0), "prior": ("black", 0.6),
+    "marginal prior": ("black", 0.6), "weak clock prior": ("lightgray", -0.7), "IMU": ("tab:brown", 0.45),
+}
+
+
+def factor_graph(graph, ax=None, max_epochs: int = 8):
+    """Draw a course_lib.fgo.FactorGraph: state nodes x_k (circles) and factor nodes (squares).
+
+    Factors on one epoch (pseudorange, Doppler, priors) sit above / below their state, factors
+    between two epochs (motion, clock) between them; every edge joins a factor to a state it
+    involves. Only the first max_epochs epochs are drawn."""
+    if ax is None:
+        _, ax = plt.subplots(figsize=(min(1.4 * max_epochs + 1, 12), 3.6))
+    nx = graph.nx
+    N = min(graph.N, max_epochs)
+    seen = set()
+    for kind in graph.kinds:
+        color, y = FACTOR_STYLE.get(kind.name, ("tab:olive", 0.8))
+        first = kind.cols[::kind.dim, 0] // nx
+        last = kind.cols[::kind.dim, -1] // nx
+        for e in range(N):
+            idx = np.flatnonzero((first == e) & (last < N))
+            if not idx.size:
+                continue
+            between = last[idx] > first[idx]
+            for j, f in enumerate(idx):
+                if between[j]:
+                    fx, fy = e + 0.5, y
+                else:
+                    n_here = int((~between).sum())
+                    fx = e + (0.0 if n_here == 1 else 0.7 * (np.flatnonzero(~between).tolist().index(j) / (n_here - 1) - 0.5))
+                    fy = y
+                for v in range(first[f], last[f] + 1):
+                    ax.plot([fx, v], [fy, 0.0], color=color, lw=0.6, alpha=0.7, zorder=1)
+                ax.plot(fx, fy, "s", color=color, ms=5, zorder=3,
+                        label=kind.name if kind.name not in seen else None)
+                seen.add(kind.name)
+    for e in range(N):
+        ax.plot(e, 0.0, "o", ms=22, mfc="white", mec="black", zorder=4)
+        ax.text(e, 0.0, f"$x_{{{e}}}$", ha="center", va="center", zorder=5)
+    ax.set_xlim(-0.7, N - 0.3)
+    ax.set_ylim(-1.4, 1.4)
+    ax.axis("off")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=4, fontsize=8)
+    return ax
