@@ -12,7 +12,8 @@ for this recording):
   FGO  fgo.solve_gnss, batch, pseudorange + Doppler factors, Huber kernel on the pseudoranges
 Then the causal sliding-window FGO (the estimate of the newest epoch of each window) for
 windows of 1, 5, 10 and 30 epochs beside the batch, and the split of the FGO gain (robust
-kernel only, Doppler only, both). Horizontal errors [m] in the ENU frame of the ground truth.
+kernel only: each epoch on its own; Doppler and motion factors only, without the kernel; both).
+Horizontal errors [m] in the ENU frame of the ground truth.
 --json prints {"estimators": {"WLS": {...}, "EKF": {...}, "FGO": {...}}, "windows": {...}}.
 """
 from __future__ import annotations
@@ -44,8 +45,12 @@ def stats(meas, pos_ecef_m) -> dict:
 
 
 def run(meas, windows=WINDOWS) -> dict:
-    """All figures of the benchmark for one recording (dicts of error_stats), and timings [s]."""
+    """All figures of the benchmark for one recording (dicts of error_stats), and timings [s].
+
+    The window table and the gain split are fgo.window_study and fgo.gain_split (the study of
+    notebook 13) with this benchmark's Huber kernel."""
     out, seconds = {"estimators": {}, "windows": {}, "gain_split": {}}, {}
+    config = fgo.GnssFgoConfig(**FGO_CONFIG)
 
     def timed(name, fn):
         t0 = time.perf_counter()
@@ -53,20 +58,21 @@ def run(meas, windows=WINDOWS) -> dict:
         seconds[name] = time.perf_counter() - t0
         return res
 
-    out["estimators"]["WLS"] = stats(meas, timed("WLS", lambda: gnss.wls(meas)).pos_ecef_m)
+    wls = timed("WLS", lambda: gnss.wls(meas))
+    out["estimators"]["WLS"] = stats(meas, wls.pos_ecef_m)
     out["estimators"]["EKF"] = stats(meas, timed("EKF", lambda: kalman.gnss_ekf(meas)).x[:, 0:3])
-    batch = timed("FGO", lambda: fgo.solve_gnss(meas, fgo.GnssFgoConfig(**FGO_CONFIG)))
-    out["estimators"]["FGO"] = stats(meas, batch.x[:, 0:3])
+    out["estimators"]["FGO"] = stats(meas, timed("FGO", lambda: fgo.solve_gnss(meas, config)).x[:, 0:3])
+    study = timed("windows", lambda: fgo.window_study(meas, windows=[w for w in windows if w > 1], config=config,
+                                                      lagged=False))
     for w in windows:
-        sw = timed(f"window {w}", lambda: fgo.sliding_window(meas, w, fgo.GnssFgoConfig(**FGO_CONFIG)))
-        out["windows"][str(w)] = stats(meas, sw.x[:, 0:3])
-    out["windows"]["batch"] = out["estimators"]["FGO"]
-    for name, cfg in (("L2, no Doppler", dict(loss=None, use_doppler=False)),
-                      ("Huber only", dict(loss="huber", use_doppler=False)),
-                      ("Doppler only", dict(loss=None, use_doppler=True))):
-        res = timed(name, lambda: fgo.solve_gnss(meas, fgo.GnssFgoConfig(**cfg)))
-        out["gain_split"][name] = stats(meas, res.x[:, 0:3])
-    out["gain_split"]["Huber + Doppler"] = out["estimators"]["FGO"]
+        key = "FGO window 1, iterated" if w == 1 else f"FGO window {w} causal"
+        out["windows"][str(w)] = stats(meas, study[key])
+    out["windows"]["batch"] = stats(meas, study["FGO batch"])
+    split = timed("gain split", lambda: fgo.gain_split(meas, config=config, wls_result=wls))
+    labels = {"WLS": "WLS (neither)", "robust only": "Huber only", "time only": "Doppler + motion only",
+              "robust + time": "Huber + Doppler"}
+    for k, pos in split.items():
+        out["gain_split"][labels.get(k, k)] = stats(meas, pos)
     return out, seconds
 
 
