@@ -995,9 +995,8 @@ def load_gsdc_derived(path, truth_path=None, *, weighting: str = "reported", sig
     the previous raw epoch (the first epoch is dropped), rows with millisSinceGpsEpoch -
     receivedSvTimeInGpsNanos / 1e6 outside (0, 300) ms are timing outliers, and the ground-truth
     height is reported 61 m too high. rho = rawPrM + satClkBiasM - isrbM - ionoDelayM - tropoDelayM.
-    The file has no C/N0 and no elevation: el/az are computed from the ground truth when given
-    (else from the satellite positions' mean receiver-free geometry: NaN), and the default
-    weighting uses rawPrUncM.
+    The file has no C/N0, no elevation and no pseudorange rate: el/az are computed from the ground
+    truth when it is given (NaN otherwise), prr_mps is NaN, and the default weighting uses rawPrUncM.
     """
     cols = _read_csv_columns(path, "GSDC derived")
     n = lambda name: _num(cols, name, path)
