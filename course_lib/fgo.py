@@ -1118,7 +1118,7 @@ def build_gnss_graph(meas: gnss.GnssMeasurements, config: GnssFgoConfig | None =
 
 
 def solve_gnss(meas: gnss.GnssMeasurements, config: GnssFgoConfig | None = None, *, method: str = "lm",
-               x0=None, max_iter: int = 50, start_from_l2: bool = True, **kw) -> FgoResult:
+               x0=None, max_iter: int = 100, start_from_l2: bool = True, **kw) -> FgoResult:
     """Batch GNSS FGO: build_gnss_graph then solve (all epochs at once: a smoother, not a filter).
 
     x0 (N, nx): initial states (default: initial_states, i.e. WLS). A robust config is started from

@@ -463,3 +463,21 @@ def test_config_errors_are_clear():
         fgo.GnssFgoConfig(motion="doppler_velocity", use_doppler=True)
     with pytest.raises(ValueError, match="window"):
         fgo.sliding_window(simulate(3, 6), 0)
+
+
+# ---- real data ---------------------------------------------------------------------------------
+
+@pytest.mark.data
+def test_real_urban_canyon_with_raw_clock_jumps():
+    """The TST 2019 drive (Wen & Hsu's data) with the receiver's millisecond clock jumps left in:
+    the graph cuts the bias continuity at exactly the jumps the loader reports, converges, and
+    robust FGO beats the GNSS EKF in mean horizontal error (4.6 m vs 5.4 m when written)."""
+    from conftest import require_data
+    from course_lib import datasets
+
+    meas = datasets.load_urban_canyon(data_dir=require_data(), repair_clock_jumps=False)
+    res = fgo.solve_gnss(meas, fgo.GnssFgoConfig(**fgo.ROBUST_CONFIG), covariance=False)
+    cuts = [k for k in res.graph.kinds if k.name == "clock drift"]
+    assert cuts and sorted(cuts[0].epochs + 1) == sorted(e for e, _ in meas.meta["clock_jumps"])
+    err = lambda p: np.nanmean(gnss.horizontal_errors_m(p, meas.truth_pos_ecef_m))
+    assert err(res.pos_ecef_m) < err(kalman.gnss_ekf(meas).pos_ecef_m) < err(gnss.wls(meas).pos_ecef_m)
