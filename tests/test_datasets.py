@@ -16,7 +16,7 @@ from datetime import datetime
 import numpy as np
 import pytest
 
-from conftest import require_data
+from datapaths import require_data
 from course_lib import datasets as ds
 from course_lib import gnss
 from course_lib.gnss import BDS, C_MPS, GPS

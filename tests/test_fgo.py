@@ -472,7 +472,7 @@ def test_real_urban_canyon_with_raw_clock_jumps():
     """The TST 2019 drive (Wen & Hsu's data) with the receiver's millisecond clock jumps left in:
     the graph cuts the bias continuity at exactly the jumps the loader reports, converges, and
     robust FGO beats the GNSS EKF in mean horizontal error (4.6 m vs 5.4 m when written)."""
-    from conftest import require_data
+    from datapaths import require_data
     from course_lib import datasets
 
     meas = datasets.load_urban_canyon(data_dir=require_data(), repair_clock_jumps=False)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from conftest import require_data
+from datapaths import require_data
 from nist_strd import MODELS, load_all, lre, read_problem
 
 from course_lib import optim

@@ -41,7 +41,7 @@ def _shared_data_dir():
     """The real data folder of tests/conftest.py (kernels of the copy cannot find it relative to it)."""
     if str(ROOT / "tests") not in sys.path:
         sys.path.insert(0, str(ROOT / "tests"))
-    from conftest import shared_data_dir
+    from datapaths import shared_data_dir
     return shared_data_dir()
 
 
