@@ -212,20 +212,25 @@ def exercise_controls(page, outcome: Outcome) -> None:
             else:
                 outcome.problems.append(f"cell {ci}: dropdown {label!r} set to each of {options} "
                                         f"but the figure did not change")
+            # back to the default, so the sliders are moved where the widget was designed to start
+            # (a kernel width does nothing under L2, say)
+            before = _signature(page, ci)
+            s.select_option(current)
+            _wait_redraw(page, ci, before)
         for k in range(handles.count()):
             h = handles.nth(k)
             label = _label(h)
             h.scroll_into_view_if_needed()
             # keyboard: one step towards the side with room
             # aria-valuenow is rounded to one decimal; aria-valuetext carries the value itself
-            before, v0 = _signature(page, ci), h.get_attribute("aria-valuetext")
+            before, v0, shown = _signature(page, ci), h.get_attribute("aria-valuetext"), _readout(h)
             key = "ArrowLeft" if float(v0) >= float(h.get_attribute("aria-valuemax")) else "ArrowRight"
             h.focus()
             h.press(key)
-            _check_moved(page, outcome, ci, label, f"key {key}", h, v0, before)
+            _check_moved(page, outcome, ci, label, f"key {key}", h, v0, before, shown)
             if k == 0:
                 # a real mouse drag of the handle along the track, to about 30% or 70% of its length
-                before, v0 = _signature(page, ci), h.get_attribute("aria-valuetext")
+                before, v0, shown = _signature(page, ci), h.get_attribute("aria-valuetext"), _readout(h)
                 track = h.locator("xpath=ancestor::div[contains(@class,'noUi-base')]").bounding_box()
                 hb = h.bounding_box()
                 x0, y0 = hb["x"] + hb["width"] / 2, hb["y"] + hb["height"] / 2
@@ -235,12 +240,18 @@ def exercise_controls(page, outcome: Outcome) -> None:
                 page.mouse.down()
                 page.mouse.move(x1, y0, steps=8)
                 page.mouse.up()
-                _check_moved(page, outcome, ci, label, "mouse drag", h, v0, before)
+                _check_moved(page, outcome, ci, label, "mouse drag", h, v0, before, shown)
 def _label(control) -> str:
     return control.locator("xpath=ancestor::div[contains(@class,'widget-inline-hbox')][1]//label").first.inner_text()
 
 
-def _check_moved(page, outcome: Outcome, ci: int, label: str, how: str, handle, v0: str, before: str) -> None:
+def _readout(handle) -> str:
+    """The value as the student reads it beside the slider (log sliders: the value, not its exponent)."""
+    return handle.locator("xpath=ancestor::div[contains(@class,'widget-slider')][1]//div[contains(@class,'widget-readout')]").first.inner_text()
+
+
+def _check_moved(page, outcome: Outcome, ci: int, label: str, how: str, handle, v0: str, before: str,
+                 shown: str) -> None:
     outcome.controls_moved += 1
     try:
         page.wait_for_function("([h, v]) => h.getAttribute('aria-valuetext') !== v", arg=[handle.element_handle(), v0],
@@ -248,17 +259,17 @@ def _check_moved(page, outcome: Outcome, ci: int, label: str, how: str, handle, 
     except Exception:
         outcome.problems.append(f"cell {ci}: slider {label!r} did not move on {how}")
         return
-    v1 = handle.get_attribute("aria-valuetext")
-    if _wait_redraw(page, ci, before):
-        outcome.log.append(f"cell {ci}: slider {label} {v0} -> {v1} by {how}: redrawn")
+    redrawn = _wait_redraw(page, ci, before)
+    moved = f"{shown} -> {_readout(handle)} by {how}"
+    if redrawn:
+        outcome.log.append(f"cell {ci}: slider {label} {moved}: redrawn")
     else:
-        outcome.problems.append(f"cell {ci}: slider {label!r} moved {v0} -> {v1} by {how} "
-                                f"but the figure did not change")
+        outcome.problems.append(f"cell {ci}: slider {label!r} moved {moved} but the figure did not change")
 
 
 # --- artifacts ------------------------------------------------------------------------------
 
-def screenshot(page, path: Path, max_height_px: int = 30000) -> None:
+def screenshot(page, path: Path, max_height_px: int = 50000) -> None:
     """The whole notebook in one image: the viewport is stretched to the notebook's height."""
     path.parent.mkdir(parents=True, exist_ok=True)
     vp = page.viewport_size
