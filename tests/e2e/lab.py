@@ -64,6 +64,13 @@ def _copy_course(dest: Path) -> None:
         f.write(f"\nc.Exchange.root = {str(dest / 'exchange')!r}\n")
 
 
+def _die_with_parent() -> None:
+    """Linux: the server gets SIGTERM when the test process dies (killed runs leave no server behind)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 class LabServer:
     """`jupyter lab` on 127.0.0.1:<free port> with a random token, over a copy of the course."""
 
@@ -133,7 +140,8 @@ class LabServer:
             cmd.append("--allow-root")
         self._log = open(self.log_path, "w")
         self.proc = subprocess.Popen(cmd, cwd=self.root, env=self.env, stdout=self._log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
+                                     stderr=subprocess.STDOUT, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

@@ -111,6 +111,27 @@ _CELLS_JS = """() => {
 }"""
 
 
+_BLANK_JS = """async () => {
+  const panel = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden)');
+  const cells = [...panel.querySelectorAll('.jp-Notebook .jp-Cell')];
+  const found = [];
+  for (let i = 0; i < cells.length; i++) {
+    for (const img of cells[i].querySelectorAll('.jp-OutputArea-output img')) {
+      try { await img.decode(); } catch (e) { found.push([i, 'broken', img.naturalWidth, img.naturalHeight]); continue; }
+      const w = Math.max(1, Math.min(240, img.naturalWidth)), h = Math.max(1, Math.round(img.naturalHeight * w / img.naturalWidth));
+      const c = document.createElement('canvas'); c.width = w; c.height = h;
+      const g = c.getContext('2d'); g.drawImage(img, 0, 0, w, h);
+      const d = g.getImageData(0, 0, w, h).data;
+      let ink = 0;
+      for (let k = 0; k < d.length; k += 4)
+        if (Math.abs(d[k] - d[0]) + Math.abs(d[k+1] - d[1]) + Math.abs(d[k+2] - d[2]) > 60) ink++;
+      if (ink < 0.002 * w * h) found.push([i, 'blank', img.naturalWidth, img.naturalHeight]);
+    }
+  }
+  return found;
+}"""
+
+
 def _first_line(text: str, n: int = 160) -> str:
     """The telling line of an output: a traceback's exception line, else the first non-empty line."""
     lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
@@ -151,6 +172,9 @@ def problems(page, nb_path: Path | None = None, *, ran: bool, console_errors=())
             elif source is not None and i < len(source) and WIDGET_CALL.search(source[i].source) \
                     and "interactive_plot(" in source[i].source and not c["widgets"]:
                 found.append(f"{where}: calls interactive_plot but shows no widget")
+    for i, kind, w, h in page.evaluate(_BLANK_JS):
+        found.append(f"cell {i}: a figure is {kind} ({w}x{h} px image with nothing drawn)" if kind == "blank"
+                     else f"cell {i}: an image does not load")
     found += [f"javascript error in the page: {e}" for e in console_errors]
     return found
 

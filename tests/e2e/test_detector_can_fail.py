@@ -66,11 +66,13 @@ def test_a_stale_saved_widget_output_is_flagged_before_running(lab, page):
     assert _has(found, "cell 1", "Error displaying widget"), found
 
 
-def test_a_slider_whose_figure_does_not_change_and_errors_are_flagged(lab, page):
+def test_a_slider_whose_figure_does_not_change_a_blank_figure_and_errors_are_flagged(lab, page):
     rel = _write(lab, "frozen_slider", [
         new_code_cell(PLOT_FN.format(slope="1.0", kind="'solid'")),  # ignores its arguments
         new_code_cell('widgets.interactive_plot(plot_line, slope=(0.0, 2.0), kind=["solid", "dashed"])'),
         new_code_cell('import sys\nprint("careful", file=sys.stderr)'),
+        new_code_cell('fig, ax = plt.subplots(figsize=(3, 2))  # a figure with nothing visible drawn\n'
+                      'ax.set_axis_off()\nax.plot([0, 1], [0, 1], color="white")\nfig'),
         new_code_cell('raise ValueError("a failing cell")'),
     ])
     open_notebook(page, lab.lab_url(rel))
@@ -82,7 +84,8 @@ def test_a_slider_whose_figure_does_not_change_and_errors_are_flagged(lab, page)
     assert _has(found, "cell 2", "slider 'slope'", "mouse drag", "did not change"), found
     assert _has(found, "cell 2", "dropdown 'kind'", "did not change"), found
     assert _has(found, "cell 3", "stderr", "careful"), found
-    assert _has(found, "cell 4", "ValueError"), found
+    assert _has(found, "cell 4", "figure is blank"), found
+    assert _has(found, "cell 5", "ValueError"), found
 
 
 def test_a_notebook_with_an_unknown_kernel_shows_a_dialog_and_is_flagged(lab, page):
