@@ -601,6 +601,15 @@ class FactorGraph:
         cols (R, m), with per-row arrays data {name: (R, ...)} (sliced with the rows)."""
         return self._add(_Kind(name, cols, dim, loss, evaluator=evaluator, data=data, epochs=epochs))
 
+    def without_kernels(self) -> "FactorGraph":
+        """The same factors with every robust kernel removed (plain least squares)."""
+        G = FactorGraph(self.N, self.layout)
+        for k in self.kinds:
+            c = k.subset(np.ones(k.n_factors, bool), 0, 0)
+            c.loss = None
+            G._add(c)
+        return G
+
     def window(self, first: int, last: int, *, touching_first_only: bool = False) -> "FactorGraph":
         """The graph of epochs first..last: every factor whose states all lie in that range
         (touching_first_only: only those that also touch epoch `first`, for marginalization)."""
@@ -1159,6 +1168,13 @@ class SlidingWindowResult(_States):
 
 
 
+def _weak_sigmas(layout: StateLayout) -> np.ndarray:
+    """1-sigma of the weak start prior: 100 m, 30 m/s, 1e4 m per clock bias, 1e3 m/s drift."""
+    s = [100.0] * 3 + ([30.0] * 3 if layout.velocity else []) + [1e4] * layout.n_sys
+    s += [1e3] if layout.drift else []
+    return np.asarray(s + [1.0] * len(layout.extra))
+
+
 def _predict_state(x_prev: np.ndarray, layout: StateLayout, dt: float) -> np.ndarray:
     """Constant-velocity / clock-drift prediction of the next state (the warm start of a new epoch)."""
     x = x_prev.copy()
@@ -1219,8 +1235,9 @@ def sliding_window(meas: gnss.GnssMeasurements, window: int, config: GnssFgoConf
     the linearization of the moment they left (no later relinearization, as in any filter).
     max_iter=1: one GN step per window (the EKF-like estimate).
     rtol: relative cost decrease that ends the iterations of one window.
-    prior: optional (mean (nx,), Sigma (nx, nx)) on the first epoch, like an EKF's x0, P0 (needed
-    when the first window alone does not observe every state, e.g. window 1 without Doppler).
+    prior: optional (mean (nx,), Sigma (nx, nx)) on the first epoch, like an EKF's x0, P0. Without
+    one, a first window that does not observe every state (too few satellites, window 1 without
+    Doppler) gets a weak prior around the initial guess (100 m, 30 m/s, 1e4 m, 1e3 m/s).
     """
     config = config or GnssFgoConfig()
     W = int(window)
@@ -1261,7 +1278,15 @@ def sliding_window(meas: gnss.GnssMeasurements, window: int, config: GnssFgoConf
             unseen = ~np.isin(np.asarray(layout.systems), meas.system[rows])
             if unseen.any():
                 G.add_prior(0, bias_idx[unseen], Xw[0, bias_idx[unseen]], 1e6, name="weak clock prior")
-        res = solve(G, Xw, method=method, max_iter=max_iter, rtol=rtol)
+        try:
+            res = solve(G, Xw, method=method, max_iter=max_iter, rtol=rtol)
+        except FgoError:
+            if prior is not None:
+                raise
+            # the first epochs alone do not observe every state (too few satellites): start the
+            # window from a weak prior around the initial guess, as a filter starts from x0, P0
+            G.add_prior(0, "all", X_init[start], np.diag(_weak_sigmas(layout) ** 2), name="weak start prior")
+            res = solve(G, Xw, method=method, max_iter=max_iter, rtol=rtol)
         Xw = res.x.copy()
         out[k], Sig[k], iters[k], last = Xw[-1], res.Sigma_newest, res.iterations, res
     lagged[start:] = Xw

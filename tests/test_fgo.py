@@ -481,3 +481,15 @@ def test_real_urban_canyon_with_raw_clock_jumps():
     assert cuts and sorted(cuts[0].epochs + 1) == sorted(e for e, _ in meas.meta["clock_jumps"])
     err = lambda p: np.nanmean(gnss.horizontal_errors_m(p, meas.truth_pos_ecef_m))
     assert err(res.pos_ecef_m) < err(kalman.gnss_ekf(meas).pos_ecef_m) < err(gnss.wls(meas).pos_ecef_m)
+
+
+def test_sliding_window_starts_in_a_stretch_with_too_few_satellites():
+    """Window 1 over epochs whose first ones have 3 satellites (2 unknown clocks + position): the
+    first window gets a weak start prior instead of failing, and later epochs converge."""
+    meas = simulate(12, 8, seed=11, two_systems=True)
+    keep = ~((meas.epoch < 3) & (np.arange(meas.n_rows) % 8 >= 3))
+    m = meas.select_rows(keep)
+    cfg = fgo.GnssFgoConfig()
+    sw = fgo.sliding_window(m, 1, cfg, x0=start_near_truth(m, cfg.layout(m), offset_m=5.0))
+    err = np.linalg.norm(sw.pos_ecef_m - m.truth_pos_ecef_m, axis=1)
+    assert np.all(np.isfinite(err)) and err[-3:].max() < 10.0
