@@ -11,7 +11,9 @@ The widget cell carries the tag ``nbval-ignore-output``; the plain call beside i
 """
 from __future__ import annotations
 
+import contextlib
 import inspect
+import io
 from typing import Callable
 
 import ipywidgets as W
@@ -69,11 +71,17 @@ def interactive_plot(plot_fn: Callable, **specs) -> None:
         values = {k: c.value for k, c in controls.items()}
         with out:
             out.clear_output(wait=True)
-            fig = plot_fn(**values)
+            # What the function prints is shown after its figure: text printed inside a redraw
+            # before the figure is displayed made JupyterLab show the figure blank (ipykernel 7).
+            text = io.StringIO()
+            with contextlib.redirect_stdout(text):
+                fig = plot_fn(**values)
             if fig is None:
                 fig = plt.gcf()
             display(fig)
             plt.close(fig)
+            if text.getvalue():
+                print(text.getvalue(), end="")
 
     for c in controls.values():
         c.observe(redraw, names="value")
