@@ -7,6 +7,7 @@ and runtime folders are isolated too, so nothing of the user's own JupyterLab se
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import secrets
@@ -38,11 +39,22 @@ def discover_notebooks(root: Path = ROOT) -> list[str]:
 
 
 def _shared_data_dir():
-    """The real data folder of tests/conftest.py (kernels of the copy cannot find it relative to it)."""
+    """The real data folder (tests/datapaths.py); kernels of the copy cannot find it relative to it."""
     if str(ROOT / "tests") not in sys.path:
         sys.path.insert(0, str(ROOT / "tests"))
     from datapaths import shared_data_dir
     return shared_data_dir()
+
+
+def data_needed(rel: str) -> tuple | None:
+    """The shared-data parts a notebook reads (NEEDS_DATA of notebooks/conftest.py), or None."""
+    path = ROOT / "notebooks" / "conftest.py"
+    if not rel.startswith("notebooks/") or not path.exists():
+        return None
+    spec = importlib.util.spec_from_file_location("_notebook_data_needs", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return getattr(module, "NEEDS_DATA", {}).get(rel.split("/", 1)[1])
 
 
 def _free_port() -> int:

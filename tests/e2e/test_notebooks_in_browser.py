@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from .lab import discover_notebooks
+from .lab import data_needed, discover_notebooks
 from .student import Outcome, exercise_controls, open_notebook, problems, run_all, screenshot, screenshot_cell
 
 NOTEBOOKS = discover_notebooks()
@@ -32,6 +32,9 @@ def test_opens_without_errors_before_running(rel, lab, page, artifacts):
 @pytest.mark.parametrize("rel", NOTEBOOKS)
 def test_runs_cleanly_and_every_widget_redraws(rel, lab, page, artifacts):
     """Run All: no error text, no dialog, widgets visible; every slider/dropdown redraws its figure."""
+    if data_needed(rel):
+        from datapaths import require_data  # skips (fails under CI=true) without the real data
+        require_data(*data_needed(rel))
     open_notebook(page, lab.lab_url(rel))
     run_all(page)
     outcome = Outcome(problems=problems(page, lab.root / rel, ran=True, console_errors=page.js_errors))
