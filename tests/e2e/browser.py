@@ -72,8 +72,8 @@ def ensure() -> int:
         if why is not None:
             banner = "!" * 78
             print(f"{banner}\nbrowser.py: chromium is missing and could not be installed: {why}.\n"
-                  f"  The browser (end-to-end) tests in tests/e2e will be "
-                  f"{'FAILED (CI=true)' if in_ci() else 'SKIPPED'}.\n"
+                  f"  The browser (end-to-end) tests in tests/e2e will "
+                  f"{'FAIL (CI=true)' if in_ci() else 'be SKIPPED'}.\n"
                   f"  Fix: {unavailable_reason()}\n{banner}", flush=True)
             return 1 if in_ci() else 0
     reason = unavailable_reason()
