@@ -62,7 +62,9 @@ def lab(args: list[str]) -> int:
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         cmd.append("--allow-root")
     print("course.py: starting JupyterLab:", " ".join(cmd[2:]), flush=True)
-    return subprocess.call(cmd, cwd=ROOT)
+    # The venv's scripts first on PATH: nbgrader's formgrader shells out to `alembic`.
+    env = dict(os.environ, PATH=str(py.parent) + os.pathsep + os.environ.get("PATH", ""))
+    return subprocess.call(cmd, cwd=ROOT, env=env)
 
 
 def test(args: list[str]) -> int:

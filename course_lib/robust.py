@@ -27,7 +27,7 @@ L1_EPS = 1e-6
 """L1's weight 1/|u| is capped at 1/L1_EPS so IRLS stays finite at u = 0."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Loss:
     """Base class: rho(u), psi(u) = rho'(u), weight(u) = psi(u)/u, vectorized over numpy arrays."""
 
@@ -47,7 +47,7 @@ class Loss:
         return f"{type(self).__name__}(k={self.k:g})"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class L2(Loss):
     name = "L2"
 
@@ -65,7 +65,7 @@ class L2(Loss):
         return "L2()"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class L1(Loss):
     name = "L1"
 
@@ -82,7 +82,7 @@ class L1(Loss):
         return "L1()"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Huber(Loss):
     k: float = 1.345
     name = "Huber"
@@ -100,7 +100,7 @@ class Huber(Loss):
         return np.where(a <= self.k, 1.0, self.k / np.maximum(a, 1e-300))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Cauchy(Loss):
     k: float = 2.3849
     name = "Cauchy"
@@ -118,7 +118,7 @@ class Cauchy(Loss):
         return 1.0 / (1.0 + (u / self.k) ** 2)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class GemanMcClure(Loss):
     k: float = 1.0
     name = "GemanMcClure"
