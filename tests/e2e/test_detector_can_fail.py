@@ -5,6 +5,8 @@ repository, where nbval would collect them).
 """
 from __future__ import annotations
 
+import time
+
 import nbformat
 import pytest
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook, new_output
@@ -62,7 +64,13 @@ def test_a_stale_saved_widget_output_is_flagged_before_running(lab, page):
             "text/plain": "IntSlider(value=3)"})])
     rel = _write(lab, "stale_widget_view", [stale])  # saved view, no saved widget state
     open_notebook(page, lab.lab_url(rel))
-    found = problems(page, lab.root / rel, ran=False, console_errors=page.js_errors)
+    # The widget manager renders its error only once the kernel connection is up: poll for it.
+    deadline = time.monotonic() + 60
+    while True:
+        found = problems(page, lab.root / rel, ran=False, console_errors=page.js_errors)
+        if _has(found, "cell 1", "Error displaying widget") or time.monotonic() > deadline:
+            break
+        page.wait_for_timeout(1000)
     assert _has(found, "cell 1", "Error displaying widget"), found
 
 
