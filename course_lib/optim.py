@@ -134,6 +134,13 @@ def _cost(r) -> float:
     return e if np.isfinite(e) else np.inf
 
 
+def _diag_JtJ(J) -> np.ndarray:
+    """diag(J^T J): the squared column norms of a dense or sparse J."""
+    if sp.issparse(J):
+        return np.asarray(J.multiply(J).sum(axis=0)).ravel()
+    return np.einsum("ij,ij->j", J, J)
+
+
 def _converged_cost(e_old: float, e_new: float, tol: float, rtol: float) -> bool:
     return 0.0 <= e_old - e_new <= max(tol, rtol * e_old)
 
@@ -239,7 +246,7 @@ def levenberg_marquardt(residual: Residual, jacobian: Jacobian, x0, *, mu0: Opti
     e = _cost(r)
     J = P.J(x)
     g = J.T @ r
-    diag = np.asarray((J.multiply(J)).sum(axis=0)).ravel() if sp.issparse(J) else np.einsum("ij,ij->j", J, J)
+    diag = _diag_JtJ(J)
     d = np.maximum(diag, np.finfo(float).tiny) if scaling else np.ones(P.n)
     if mu0 is None:
         mu = tau * float(max(diag.max(initial=0.0), 1e-300)) if not scaling else tau
@@ -286,7 +293,7 @@ def levenberg_marquardt(residual: Residual, jacobian: Jacobian, x0, *, mu0: Opti
             J = P.J(x)
             g = J.T @ r
             if scaling:
-                diag = np.asarray((J.multiply(J)).sum(axis=0)).ravel() if sp.issparse(J) else np.einsum("ij,ij->j", J, J)
+                diag = _diag_JtJ(J)
                 d = np.maximum(d, diag)
             gnorm = float(np.max(np.abs(g)))
             hist.append(IterRecord(x.copy(), e, float(np.linalg.norm(dx)), gnorm, mu))
