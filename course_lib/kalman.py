@@ -695,9 +695,6 @@ def _first_fix(meas, k, systems, sigma_vel, sigma_drift, sigma_isb, sigma_floor)
 
     ns = systems.shape[0]
     n = 7 + ns
-    sl = meas.rows_of(k)
-    if np.count_nonzero(np.isfinite(meas.pr_m[sl])) < 4:
-        return None                                 # cannot be solvable: skip the WLS attempt
     try:
         fix = gnss.wls_epoch(meas, k)
     except gnss.GnssEpochError:
