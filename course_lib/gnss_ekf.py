@@ -21,13 +21,15 @@ from . import gnss
 from ._validate import positive
 from .kalman import ExtendedKalmanFilter, chi2_gate, rts_smoother
 from .optim import Status
-from .process import CauchyLike, GnssMotionModel, get_loss
+from .process import GnssMotionModel
+from . import robust
+from .robust import CauchyLike
 
 __all__ = ["GnssEkf", "GnssEkfResult", "gnss_ekf", "GATINGS", "EPOCH_STATUS"]
 
 GATINGS = (None, "reject", "inflate")
 """The historic `gating` spellings: None (no robustness), "reject" (the hard chi-square gate),
-"inflate" (process.CauchyLike of width sqrt(chi2_gate(gate_probability)))."""
+"inflate" (robust.CauchyLike of width sqrt(chi2_gate(gate_probability)))."""
 
 EPOCH_STATUS = ("no fix", "init", "update", "predict", "reinit")
 
@@ -209,7 +211,7 @@ class GnssEkf:
                 return None, CauchyLike(k=float(np.sqrt(chi2_gate(p))))
             return (chi2_gate(p) if gating == "reject" else None), None
         p = self.model.gate_probability if gate_probability is None else gate_probability
-        lf = get_loss(loss, loss_k if loss_k is not None else self.model.loss_k) if loss is not None \
+        lf = robust.kernel(loss, loss_k if loss_k is not None else self.model.loss_k) if loss is not None \
             else self.model.loss_fn()
         return (None if p is None else chi2_gate(p)), lf
 

@@ -18,7 +18,7 @@ Robust updates use the losses of course_lib.robust, the same objects as the fact
 kernels: each component's normalized innovation u_i = y_i / sqrt(S_ii) gives the IRLS weight
 w_i = loss.weight(u_i), and the component's noise is scaled by 1 / w_i (R_ij <- R_ij / sqrt(w_i w_j)):
 Huber scales R_i by max(1, |u_i| / k) (bounded influence), Cauchy by 1 + (u_i / k)^2
-(redescending), process.CauchyLike by max(1, u_i^2 / k^2) (the historic "inflate" gate). The hard
+(redescending), robust.CauchyLike by max(1, u_i^2 / k^2) (the historic "inflate" gate). The hard
 chi-square gate leaves the components with u_i^2 above chi2_gate(probability) out.
 
 Contents
@@ -37,7 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import as_array, as_spd, as_vector
-from .process import clock_q, get_loss, gnss_process_model, sym_psd, white_acceleration_q
+from .process import clock_q, gnss_process_model, sym_psd, white_acceleration_q
+from . import robust
+from .robust import CauchyLike
 
 __all__ = [
     "KalmanFilter", "ExtendedKalmanFilter", "rts_smoother", "RtsResult", "white_acceleration_q",
@@ -97,7 +99,7 @@ def chi2_gate(probability: float, dof: int = 1) -> float:
 def robust_scales(y, S_diag, loss) -> np.ndarray:
     """Noise scale factors f_i = 1 / w(u_i) >= 1 of a robust update, u_i = y_i / sqrt(S_ii).
 
-    Huber: max(1, |u|/k); Cauchy: 1 + (u/k)^2; process.CauchyLike: max(1, u^2/k^2)."""
+    Huber: max(1, |u|/k); Cauchy: 1 + (u/k)^2; robust.CauchyLike: max(1, u^2/k^2)."""
     u = np.asarray(y, dtype=float) / np.sqrt(np.asarray(S_diag, dtype=float))
     w = np.asarray(loss.weight(u), dtype=float)
     return 1.0 / np.maximum(w, 1e-300)
@@ -178,7 +180,7 @@ class _GaussianFilter:
         course_lib.robust.Loss (or its name) scaling each component's noise by 1 / w(u_i),
         u_i = y_i / sqrt(S_ii). After the call: K, y, S (of the components used), nis, accepted
         (components at full weight), scales (1 / w; inf where gated out). Returns (x, P)."""
-        loss = get_loss(loss)
+        loss = robust.kernel(loss)
         y, H, R, PHT, S, K, S_inv = self._gain(np.asarray(y, float), np.asarray(H, float), np.asarray(R, float),
                                         self.P @ np.asarray(H, float).T, gate, loss)
         if y.shape[0] == 0:
@@ -197,9 +199,7 @@ class _GaussianFilter:
     @staticmethod
     def _robustness(gate, gate_mode, loss, loss_k):
         """(hard gate, loss) from the legacy gate / gate_mode and the shared loss / loss_k."""
-        from .process import CauchyLike
-
-        loss = get_loss(loss, loss_k)
+        loss = robust.kernel(loss, loss_k)
         if gate is not None and _gate_mode(gate_mode) == "inflate":
             if loss is not None:
                 raise ValueError("gate_mode='inflate' is the CauchyLike loss: give either it or loss=, not both")

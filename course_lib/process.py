@@ -32,7 +32,7 @@ from . import robust
 from ._validate import as_array, positive
 
 __all__ = ["white_acceleration_q", "clock_q", "accel_psd_ecef", "gnss_process_model", "predict_state",
-           "GnssMotionModel", "CauchyLike", "get_loss", "sym_psd"]
+           "GnssMotionModel", "sym_psd"]
 
 
 def sym_psd(name: str, value, n: int) -> np.ndarray:
@@ -160,7 +160,7 @@ class GnssMotionModel:
     town), 0.1 vertically; S_b = S_d = 1, far above a TCXO (S_b ~ 0.01, S_d ~ 0.04): a loose clock
     also suits phones, whose clocks wander. sigma_pr_m / sigma_prr_mps: None uses each row's own
     sigma (GnssMeasurements.sigma_pr_m, .sigma_prr_mps), a number replaces them all.
-    loss: None / "l2" (plain least squares), "huber", "cauchy", "cauchy_like" (CauchyLike, the
+    loss: None / "l2" (plain least squares), "huber", "cauchy", "cauchy_like" (robust.CauchyLike, the
     EKF's NIS inflation), ... or a course_lib.robust.Loss;
     loss_k: its width in sigmas (None: the loss's default, 1.345 for Huber, 2.3849 for Cauchy).
     gate_probability: the EKF's hard chi-square gate (each y_i^2 / S_ii against
@@ -192,7 +192,7 @@ class GnssMotionModel:
 
     def loss_fn(self):
         """The course_lib.robust.Loss of the pseudoranges, or None for plain least squares."""
-        return get_loss(self.loss, self.loss_k)
+        return robust.kernel(self.loss, self.loss_k)
 
     def accel_psd_ecef(self, pos_ecef_m) -> np.ndarray:
         """This model's white-acceleration PSD rotated to ECEF at pos_ecef_m (3, 3) [m^2/s^3]."""
@@ -217,42 +217,3 @@ class GnssMotionModel:
     def replace(self, **changes):
         """A copy with some fields changed (dataclasses.replace)."""
         return replace(self, **changes)
-
-
-@dataclass(frozen=True, repr=False)
-class CauchyLike(robust.Loss):
-    """The EKF's NIS inflation as a loss: weight w(u) = min(1, k^2 / u^2), i.e. the measurement's
-    noise is scaled by max(1, u^2 / k^2) (R_i <- R_i u^2 / g with g = k^2 a chi-square gate).
-
-        rho(u) = u^2 / 2 (|u| <= k),   k^2 (1/2 + log(|u| / k)) beyond;   psi(u) = k^2 / u beyond.
-
-    Redescending like Cauchy (psi falls as 1/u; Cauchy's psi = u / (1 + (u/k)^2) does too), not
-    monotone like Huber. k = sqrt(chi2_gate(0.95)) = 1.96 is the course EKF's historic default."""
-
-    k: float = 1.959964
-    name = "CauchyLike"
-
-    def rho(self, u):
-        a = np.abs(np.asarray(u, dtype=float))
-        k2 = self.k ** 2
-        return np.where(a <= self.k, 0.5 * a * a, k2 * (0.5 + np.log(np.maximum(a, self.k) / self.k)))
-
-    def psi(self, u):
-        u = np.asarray(u, dtype=float)
-        return np.where(np.abs(u) <= self.k, u, self.k ** 2 / np.where(np.abs(u) <= self.k, 1.0, u))
-
-    def weight(self, u):
-        a = np.abs(np.asarray(u, dtype=float))
-        return np.where(a <= self.k, 1.0, (self.k / np.maximum(a, self.k)) ** 2)
-
-
-def get_loss(loss, k: float | None = None):
-    """A course_lib.robust.Loss from a name ('l2', 'huber', 'cauchy', 'cauchy_like', ...) or a Loss;
-    None and L2 give None (plain least squares)."""
-    if loss is None:
-        return None
-    if isinstance(loss, str) and loss.lower().replace("-", "_") == "cauchy_like":
-        out = CauchyLike() if k is None else CauchyLike(k=positive("loss_k", k))
-    else:
-        out = robust.get(loss, k)
-    return None if isinstance(out, robust.L2) else out

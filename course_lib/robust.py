@@ -10,9 +10,14 @@ IRLS weight w(u) = psi(u) / u, psi = rho'. Each loss has a width k (in units of 
     Huber(k)       u^2/2 (|u| <= k);  k|u| - k^2/2          1 ; k / |u|
     Cauchy(k)      k^2/2 log(1 + (u/k)^2)                   1 / (1 + (u/k)^2)
     GemanMcClure(k) (u^2/2) / (1 + (u/k)^2)                 1 / (1 + (u/k)^2)^2
+    CauchyLike(k)  u^2/2 (|u| <= k);  k^2 (1/2 + log(|u|/k)) 1 ; k^2 / u^2
 
 (Geman-McClure is written as in GTSAM's noiseModel::mEstimator, so that all losses behave like
-u^2/2 near zero.) rho(u) sums to the cost that robust FGO and IRLS minimise.
+u^2/2 near zero.) rho(u) sums to the cost that robust FGO and IRLS minimise. dpsi(u) = rho''(u) is
+the exact curvature the factor graph's Newton steps use once the weights settle.
+
+One registry: `get(name, k)` (and `kernel(name, k)`, None for plain least squares) is how the EKF,
+IRLS, the factor graph and RTK turn a loss name into a Loss, so a name means the same everywhere.
 """
 from __future__ import annotations
 
@@ -53,6 +58,10 @@ class Loss:
     def weight(self, u):
         raise NotImplementedError
 
+    def dpsi(self, u):
+        """rho''(u) = psi'(u), the curvature of the loss (negative where it redescends)."""
+        raise NotImplementedError
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(k={self.k:g})"
 
@@ -71,6 +80,9 @@ class L2(Loss):
     def weight(self, u):
         return np.ones_like(np.asarray(u, dtype=float))
 
+    def dpsi(self, u):
+        return np.ones_like(np.asarray(u, dtype=float))
+
     def __repr__(self) -> str:
         return "L2()"
 
@@ -87,6 +99,9 @@ class L1(Loss):
 
     def weight(self, u):
         return 1.0 / np.maximum(np.abs(np.asarray(u, dtype=float)), L1_EPS)
+
+    def dpsi(self, u):
+        return np.zeros_like(np.asarray(u, dtype=float))
 
     def __repr__(self) -> str:
         return "L1()"
@@ -109,6 +124,9 @@ class Huber(Loss):
         a = np.abs(np.asarray(u, dtype=float))
         return np.where(a <= self.k, 1.0, self.k / np.maximum(a, 1e-300))
 
+    def dpsi(self, u):
+        return np.where(np.abs(np.asarray(u, dtype=float)) <= self.k, 1.0, 0.0)
+
 
 @dataclass(frozen=True, repr=False)
 class Cauchy(Loss):
@@ -126,6 +144,10 @@ class Cauchy(Loss):
     def weight(self, u):
         u = np.asarray(u, dtype=float)
         return 1.0 / (1.0 + (u / self.k) ** 2)
+
+    def dpsi(self, u):
+        s = (np.asarray(u, dtype=float) / self.k) ** 2
+        return (1.0 - s) / (1.0 + s) ** 2
 
 
 @dataclass(frozen=True, repr=False)
@@ -145,21 +167,69 @@ class GemanMcClure(Loss):
         u = np.asarray(u, dtype=float)
         return 1.0 / (1.0 + (u / self.k) ** 2) ** 2
 
+    def dpsi(self, u):
+        s = (np.asarray(u, dtype=float) / self.k) ** 2
+        return (1.0 - 3.0 * s) / (1.0 + s) ** 3
+
+
+@dataclass(frozen=True, repr=False)
+class CauchyLike(Loss):
+    """The EKF's NIS inflation as a loss: weight w(u) = min(1, k^2 / u^2), i.e. the measurement's
+    noise is scaled by max(1, u^2 / k^2) (R_i <- R_i u^2 / g with g = k^2 a chi-square gate).
+
+        rho(u) = u^2 / 2 (|u| <= k),   k^2 (1/2 + log(|u| / k)) beyond;   psi(u) = k^2 / u beyond.
+
+    Redescending like Cauchy (psi falls as 1/u; Cauchy's psi = u / (1 + (u/k)^2) does too), not
+    monotone like Huber. k = sqrt(chi2_gate(0.95)) = 1.96 is the course EKF's historic default."""
+
+    k: float = 1.959964
+    name = "CauchyLike"
+
+    def rho(self, u):
+        a = np.abs(np.asarray(u, dtype=float))
+        k2 = self.k ** 2
+        return np.where(a <= self.k, 0.5 * a * a, k2 * (0.5 + np.log(np.maximum(a, self.k) / self.k)))
+
+    def psi(self, u):
+        u = np.asarray(u, dtype=float)
+        return np.where(np.abs(u) <= self.k, u, self.k ** 2 / np.where(np.abs(u) <= self.k, 1.0, u))
+
+    def weight(self, u):
+        a = np.abs(np.asarray(u, dtype=float))
+        return np.where(a <= self.k, 1.0, (self.k / np.maximum(a, self.k)) ** 2)
+
+    def dpsi(self, u):
+        a = np.abs(np.asarray(u, dtype=float))
+        return np.where(a <= self.k, 1.0, -(self.k / np.maximum(a, self.k)) ** 2)
+
 
 _LOSSES = {"l2": L2, "l1": L1, "huber": Huber, "cauchy": Cauchy, "gemanmcclure": GemanMcClure,
-           "geman-mcclure": GemanMcClure, "geman_mcclure": GemanMcClure}
+           "cauchylike": CauchyLike}
+"""The one registry of loss names (keys without case, '-' or '_': 'cauchy_like' is 'CauchyLike')."""
 
 
 def get(name, k: float | None = None) -> Loss:
-    """A loss by name ('L2', 'L1', 'Huber', 'Cauchy', 'GemanMcClure'), with width k (None: default)."""
+    """A loss by name ('L2', 'L1', 'Huber', 'Cauchy', 'GemanMcClure', 'CauchyLike'; case, '-' and
+    '_' ignored, so 'geman-mcclure' and 'cauchy_like' work) with width k (None: its default), or a
+    Loss as it is."""
     if isinstance(name, Loss):
         return name
-    if not isinstance(name, str) or name.lower() not in _LOSSES:
-        raise ValueError(f"unknown loss {name!r}; choose one of L2, L1, Huber, Cauchy, GemanMcClure")
-    cls = _LOSSES[name.lower()]
+    key = name.lower().replace("-", "").replace("_", "") if isinstance(name, str) else None
+    if key not in _LOSSES:
+        raise ValueError(f"unknown loss {name!r}; choose one of L2, L1, Huber, Cauchy, GemanMcClure, CauchyLike")
+    cls = _LOSSES[key]
     if k is None or cls in (L2, L1):
         return cls()
     return cls(k=positive("k (kernel width)", k))
+
+
+def kernel(loss, k: float | None = None) -> Loss | None:
+    """The robust kernel of an estimator: get(loss, k), or None for plain least squares (loss None,
+    'L2' or an L2 instance). What the EKF and the factor graph read their `loss` through."""
+    if loss is None:
+        return None
+    out = get(loss, k)
+    return None if isinstance(out, L2) else out
 
 
 @dataclass

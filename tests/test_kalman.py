@@ -268,7 +268,7 @@ def test_huber_influence_is_bounded_and_cauchy_redescends():
     L2 grows without bound; Huber grows linearly up to k sigma, then tends to a constant (bounded,
     never decreasing); Cauchy and the CauchyLike gate peak near k sigma and fall as 1/u: at 40 sigma
     below a quarter of their peak."""
-    from course_lib import process, robust
+    from course_lib import robust
 
     sig = np.sqrt(2.0)
     u = np.linspace(0.0, 40.0, 801)
@@ -278,7 +278,7 @@ def test_huber_influence_is_bounded_and_cauchy_redescends():
     bound = 1.345 * sig                              # P k sqrt(S) / R: the limit of P y / (P + R |u| / k)
     assert np.all(hub <= bound + 1e-12) and np.all(np.diff(hub) >= -1e-12)
     assert hub[-1] > 0.95 * bound                     # 40 sqrt(2) / (1 + 40 / 1.345) = 0.97 bound
-    for loss in (robust.Cauchy(2.3849), process.CauchyLike(1.96)):
+    for loss in (robust.Cauchy(2.3849), robust.CauchyLike(1.96)):
         inf = np.array([_scalar_correction(v * sig, loss) for v in u])
         peak = inf.max()
         assert 0.5 < u[np.argmax(inf)] < 8.0, (loss, u[np.argmax(inf)])   # Cauchy: k sqrt(1 + P/R) = 3.4

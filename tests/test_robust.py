@@ -8,7 +8,8 @@ from scipy.optimize import least_squares
 
 from course_lib import robust
 
-LOSSES = [robust.L2(), robust.L1(), robust.Huber(1.345), robust.Cauchy(2.0), robust.GemanMcClure(1.5)]
+LOSSES = [robust.L2(), robust.L1(), robust.Huber(1.345), robust.Cauchy(2.0), robust.GemanMcClure(1.5),
+          robust.CauchyLike(1.96)]
 
 
 @pytest.mark.parametrize("loss", LOSSES, ids=repr)
@@ -16,11 +17,34 @@ LOSSES = [robust.L2(), robust.L1(), robust.Huber(1.345), robust.Cauchy(2.0), rob
 @given(u=st.floats(-20, 20).filter(lambda v: abs(v) > 1e-3))
 def test_psi_is_the_derivative_of_rho_and_weight_is_psi_over_u(loss, u):
     h = 1e-6 * max(1.0, abs(u))
-    if isinstance(loss, robust.Huber) and abs(abs(u) - loss.k) < 2 * h:
+    if isinstance(loss, (robust.Huber, robust.CauchyLike)) and abs(abs(u) - loss.k) < 2 * h:
         return  # rho'' jumps at |u| = k; the central difference straddles it
     fd = (loss.rho(u + h) - loss.rho(u - h)) / (2 * h)
     assert float(loss.psi(u)) == pytest.approx(fd, rel=1e-6, abs=1e-7)
     assert float(loss.weight(u)) == pytest.approx(float(loss.psi(u)) / u, rel=1e-12)
+    if not isinstance(loss, robust.L1):  # dpsi = rho'' (L1's is 0 away from u = 0)
+        fd2 = (loss.psi(u + h) - loss.psi(u - h)) / (2 * h)
+        assert float(loss.dpsi(u)) == pytest.approx(float(fd2), rel=1e-5, abs=1e-6)
+    else:
+        assert float(loss.dpsi(u)) == 0.0
+
+
+@pytest.mark.parametrize("spelling", ["cauchy_like", "CauchyLike", "cauchy-like"])
+def test_one_registry_gives_every_estimator_the_same_loss_for_a_name(spelling):
+    """robust.get is the one lookup: the EKF's model, IRLS and the factor graph's kinds read a name
+    through it, so 'cauchy_like' is process.GnssMotionModel's, irls' and FactorKind's CauchyLike."""
+    from course_lib import fgo, process
+
+    loss = robust.get(spelling, 2.5)
+    assert isinstance(loss, robust.CauchyLike) and loss.k == 2.5
+    assert process.GnssMotionModel(loss=spelling, loss_k=2.5).loss_fn() == loss
+    kind = fgo.FactorKind("prior", np.array([[0]]), 1, spelling, M=np.ones((1, 1)), c=np.zeros(1))
+    assert isinstance(kind.loss, robust.CauchyLike)
+    H, z = line_with_outliers()
+    assert robust.irls(H, z, spelling).converged
+    assert robust.kernel(None) is None and robust.kernel("L2") is None and robust.kernel(robust.L2()) is None
+    with pytest.raises(ValueError, match="unknown loss 'tukey'.*CauchyLike"):
+        robust.get("tukey")
 
 
 @pytest.mark.parametrize("loss", LOSSES, ids=repr)
