@@ -397,6 +397,26 @@ def _zero_values(gtsam, blocks):
     return vals
 
 
+def test_process_noise_whitener_depends_only_on_its_own_psd():
+    """The constant-velocity whitener is W with W^T W = Q(dt)^-1 (process.white_acceleration_q),
+    the same whatever graph was built before: a PSD of 4e-13 built after one of 1e-13 (equal when
+    rounded to 12 decimals) gets its own W, half the other's, not the earlier one's."""
+    from course_lib.process import white_acceleration_q
+
+    meas = simulate(3, 6)
+    layout = fgo.StateLayout()
+    rows = {}
+    for psd in (1e-13, 4e-13, 1e-13):
+        G = fgo.FactorGraph(3, layout)
+        kind = G.add_constant_velocity(meas.t_s, psd)
+        dt = float(meas.t_s[1] - meas.t_s[0])
+        W = np.linalg.inv(np.linalg.cholesky(white_acceleration_q(dt, psd * np.eye(3))))
+        M = kind.M.reshape(-1, 6, 12)[0]          # the first factor: [-W F, W]
+        np.testing.assert_allclose(M[:, 6:], W, rtol=1e-12)
+        rows[psd] = M[0, 0]
+    assert rows[4e-13] == pytest.approx(rows[1e-13] / 2.0, rel=1e-12)
+
+
 # ---- bad inputs -------------------------------------------------------------------------------------
 
 def test_empty_graph_is_reported():

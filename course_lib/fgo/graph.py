@@ -225,7 +225,7 @@ class FactorGraph:
         Qfix = None if Q is None else as_array("Q", Q, shape=(6, 6))
         Ws, As = process_whiteners(dt, lambda d: (white_acceleration_q(d, S3) if Qfix is None else Qfix, np.block(
             [[np.eye(3), d * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])), "constant velocity",
-            key=tuple(np.round(S3 if Qfix is None else Qfix, 12).ravel()) + (Qfix is None,))
+            key=((S3 if Qfix is None else Qfix).tobytes(), Qfix is None))  # exact values: no stale hit
         return self._between(name, k, self.layout.indices("posvel"), As, Ws, loss=loss, c=c)
 
     def add_imu(self, t_s, dp_ecef_m, dv_ecef_mps, accel_psd_ecef, *, loss=None) -> FactorKind:
