@@ -170,6 +170,8 @@ class _Problem:
             raise TypeError("residual and jacobian must be callables: residual(x) -> r (m,), jacobian(x) -> J (m, n)")
         self.residual_fn, self.jacobian_fn = residual, jacobian
         self.x0 = as_vector("x0", x0).copy()
+        if self.x0.size == 0:
+            raise ValueError("x0 must hold at least one unknown, got an empty array (shape (0,))")
         self.n = self.x0.size
         self.n_fev = self.n_jev = 0
         r0 = self.r(self.x0, check=True)

@@ -427,6 +427,16 @@ def test_empty_graph_is_reported():
         fgo.FactorGraph(0, fgo.StateLayout())
 
 
+def test_no_pseudoranges_is_too_few_measurements():
+    """Without a single pseudorange the positions are unobservable: solve_gnss says so (too few
+    measurements, as the EKF's status does) instead of returning positions marked stalled."""
+    meas = simulate(5, 6)
+    meas.pr_m[:] = np.nan
+    assert kalman.gnss_ekf(meas).status == "too_few_measurements"
+    with pytest.raises(fgo.FgoError, match="too few measurements: none of the 30 rows .* has a pseudorange"):
+        fgo.solve_gnss(meas)
+
+
 def test_unconnected_variable_is_named():
     meas = simulate(3, 6)
     G = fgo.FactorGraph(3, fgo.StateLayout())

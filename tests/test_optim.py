@@ -189,6 +189,9 @@ def test_bad_input_gives_clear_errors():
         optim.gauss_newton(residual, jacobian, [np.nan, 1, 1])
     with pytest.raises(ValueError, match="x0 must be a vector"):
         optim.gauss_newton(residual, jacobian, np.ones((3, 1)))
+    for solver in (optim.gauss_newton, optim.levenberg_marquardt, optim.gradient_descent, optim.newton):
+        with pytest.raises(ValueError, match=r"x0 must hold at least one unknown, got an empty array"):
+            solver(lambda x: np.ones(2), lambda x: np.zeros((2, 0)), [])
     with pytest.raises(TypeError, match="callables"):
         optim.gauss_newton(None, jacobian, x0)
     with pytest.raises(ValueError, match="step"):

@@ -178,6 +178,15 @@ def build_gnss_graph(meas: gnss.GnssMeasurements, config: GnssFgoConfig | None =
     return G, X0
 
 
+def _require_pseudoranges(meas):
+    """FgoError (too few measurements, as the EKF's status says) when no pseudorange is given:
+    Doppler, motion and clock factors alone leave the positions unobservable."""
+    if isinstance(meas, gnss.GnssMeasurements) and not np.isfinite(meas.pr_m).any():
+        raise FgoError(f"too few measurements: none of the {meas.n_rows} rows of the {meas.n_epochs} epochs has a "
+                       "pseudorange (pr_m is all NaN), so the positions are not observable (the EKF ends with "
+                       "status too_few_measurements on the same data)")
+
+
 def solve_gnss(meas: gnss.GnssMeasurements, config: GnssFgoConfig | None = None, *, method: str = "lm",
                x0=None, max_iter: int = 100, start_from_l2: bool = True, vel_doppler_ecef_mps=None,
                **kw) -> FgoResult:
@@ -188,6 +197,7 @@ def solve_gnss(meas: gnss.GnssMeasurements, config: GnssFgoConfig | None = None,
     vel_doppler_ecef_mps: the velocities of motion='doppler_velocity' (see build_gnss_graph).
     The result carries the graph (result.graph)."""
     config = config or GnssFgoConfig()
+    _require_pseudoranges(meas)
     G, X0 = build_gnss_graph(meas, config, x0=x0, vel_doppler_ecef_mps=vel_doppler_ecef_mps)
     if config.loss is not None and start_from_l2:
         cfg2 = config.replace(loss=None)
@@ -243,6 +253,7 @@ def solve_gnss_ins(meas: gnss.GnssMeasurements, dp_ecef_m, dv_ecef_mps, config: 
     constant-velocity model. imu_psd_enu_m2ps3: PSD (E, N, U) of the increments' errors. A robust
     config starts from the L2 solution."""
     config = config or GnssFgoConfig(**ROBUST_CONFIG)
+    _require_pseudoranges(meas)
     layout = config.layout(meas)
     X0 = initial_states(meas, layout) if x0 is None else as_array("x0", x0, shape=(meas.n_epochs, layout.nx))
     psd = np.asarray(imu_psd_enu_m2ps3, dtype=float)
