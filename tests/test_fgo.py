@@ -596,15 +596,13 @@ def test_planted_wrong_sign_jacobian_raises_jacobian_error(monkeypatch, solver):
 
 
 def test_irls_line_search_reaches_the_same_minimum():
-    """Huber is convex: IRLS with and without the extended steps ends at the same robust cost
-    (1e-9 relative), both gradient-converged. (Whether the extension saves steps depends on the
-    problem: 30 -> 18 on the 3600-epoch graph of benchmarks/fgo_scaling.py, more steps on this
-    small one at this tight tolerance; so the test asserts only the minimum.)"""
+    """Huber is convex: the robust solve with and without the extended IRLS steps ends at the same
+    robust cost (1e-9 relative), both converged by the step test on the final Newton step."""
     meas = simulate(60, 9, seed=5, n_outliers=40)
     cfg = fgo.GnssFgoConfig(loss="huber", loss_k=1.345)
     G, x0 = fgo.build_gnss_graph(meas, cfg)
-    plain = fgo.solve(G, x0, covariance=False, rtol=1e-14, xtol=0.0, max_iter=300, irls_max_iter=300)
-    fast = fgo.solve(G, x0, covariance=False, rtol=1e-14, xtol=0.0, max_iter=300, irls_max_iter=300,
+    plain = fgo.solve(G, x0, covariance=False, rtol=1e-14, max_iter=300, irls_max_iter=300)
+    fast = fgo.solve(G, x0, covariance=False, rtol=1e-14, max_iter=300, irls_max_iter=300,
                      line_search=True)
     assert plain.converged and fast.converged, (plain.message, fast.message)
     assert fast.cost == pytest.approx(plain.cost, rel=1e-9)

@@ -6,13 +6,14 @@ J^T J is block-banded (bandwidth u about two state blocks) and is stored in LAPA
 form ab[u + i - j, j] = (J^T J)[i, j], shape (u + 1, n): the Gauss-Newton / LM step is a banded
 Cholesky, O(N) in the number of epochs. KindPlan is the per-kind assembly plan the graph keeps
 beside each FactorKind (rows with equal columns, one epoch's satellites, are summed in one
-batched matmul before scattering into the band).
+batched matmul before scattering into the band). A row may carry a coefficient c_i, giving
+sum_i c_i v_i v_i^T: the IRLS weights w_i, or the kernel's curvature rho''(u_i) of a Newton step.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["KindPlan", "triu"]
+__all__ = ["KindPlan", "triu", "band_sum"]
 
 _TRIU: dict = {}
 
@@ -45,20 +46,37 @@ class KindPlan:
         self.band = ((u + cg[:, self.pa] - cg[:, self.pb]) * n + cg[:, self.pb]).ravel()
         self.constant = kind.linear and kind.loss is None
 
-    def products(self, vals: np.ndarray) -> np.ndarray:
-        """Upper-triangle entries of sum_rows v v^T over each group of rows with equal columns (G, P).
+    def _grouped(self, vals: np.ndarray) -> np.ndarray:
+        G, smax, m = self.starts.size, self.smax, vals.shape[1]
+        if smax == 1:
+            return vals.reshape(G, 1, m)
+        V = np.zeros((G * smax, m))
+        V[self.slot] = vals
+        return V.reshape(G, smax, m)
+
+    def products(self, vals: np.ndarray, coef: np.ndarray | None = None) -> np.ndarray:
+        """Upper-triangle entries of sum_rows c v v^T over each group of rows with equal columns (G, P)
+        (c = 1 without coef; coef (R,) may be negative).
 
         Rows are scattered into zero-padded groups (G, s_max, m) so that one batched matmul
         V^T V does the sums (much faster than scattering every row's outer product)."""
-        G, smax, m = self.starts.size, self.smax, vals.shape[1]
-        if smax == 1:
-            V = vals.reshape(G, 1, m)
-        else:
-            V = np.zeros((G * smax, m))
-            V[self.slot] = vals
-            V = V.reshape(G, smax, m)
-        return np.matmul(V.transpose(0, 2, 1), V)[:, self.pa, self.pb]
+        V = self._grouped(vals)
+        Vc = V if coef is None else self._grouped(vals * coef[:, None])
+        return np.matmul(Vc.transpose(0, 2, 1), V)[:, self.pa, self.pb]
 
     def band_values(self, vals: np.ndarray, nb: int) -> np.ndarray:
         """This kind's contribution to the flat band (nb = (u + 1) n entries)."""
         return np.bincount(self.band, self.products(vals).ravel(), minlength=nb)
+
+
+def band_sum(ab_const: np.ndarray, plans, vals, coefs) -> np.ndarray:
+    """ab_const + sum over the non-constant kinds of sum_rows c v v^T, as a flat band ((u + 1) n,):
+    plans, vals (R, m) and coefs (R,) or None per kind, in one scatter (np.bincount)."""
+    idx, part = [], []
+    for plan, v, c in zip(plans, vals, coefs):
+        if not plan.constant:
+            idx.append(plan.band)
+            part.append(plan.products(v, c).ravel())
+    if not idx:
+        return ab_const.copy()
+    return np.bincount(np.concatenate(idx), np.concatenate(part), minlength=ab_const.size) + ab_const
