@@ -1,17 +1,23 @@
 #!/usr/bin/env python3
 """Per-epoch cost of the GNSS EKF: course_lib.kalman.gnss_ekf beside filterpy's EKF on the same data.
 
-    python benchmarks/kalman_ekf.py [--repeat N] [--json]
+    python benchmarks/kalman_ekf.py [--repeat N] [--json FILE]
 
 On the seeded open-sky and urban-canyon scenarios (600 epochs, GPS + BeiDou), times
   course_lib          kalman.gnss_ekf(meas) with the default robust gating ("inflate")
   course_lib, no gate kalman.gnss_ekf(meas, gating=None)
   filterpy            filterpy.kalman.ExtendedKalmanFilter fed the same x0, P0, F, Q (recorded by the
-                      course_lib run), the same course_lib.gnss models as h(x) and H(x), no gating
-and prints microseconds per epoch (median of N runs), the mean number of measurements per epoch
-(pseudoranges + rates) and the largest state difference between filterpy and the ungated run
-(they implement the same recursion, Joseph form included). Times are CPU time of this process
-(one BLAS thread), so other work on the machine disturbs them less; the ratio is the stable figure.
+                      course_lib run), the same course_lib.gnss models as h(x) and H(x), no gating;
+                      filterpy asks for H(x) and h(x) separately at the same x, so the model is
+                      evaluated once per epoch and both are served from it (as course_lib does)
+and prints microseconds per epoch (median of N runs, the two solvers' runs interleaved), the mean
+number of measurements per epoch (pseudoranges + rates), the speed ratio filterpy / course_lib
+(no gate: the same recursion) and the largest state difference between the two (they implement the
+same recursion, Joseph form included). Times are CPU time of this process (time.process_time, one
+BLAS thread), so other work on the machine disturbs them less; every ratio comes from one run.
+--json FILE writes {"rows": [{"solver": "course_lib" | "filterpy", "scenario", "us_per_epoch",
+"max_state_diff"}, ...], "course_lib_default_gating_us_per_epoch": {scenario: us}}; the
+course_lib rows are the ungated filter, the one filterpy runs.
 """
 from __future__ import annotations
 
@@ -32,13 +38,16 @@ from filterpy.kalman import ExtendedKalmanFilter  # noqa: E402
 from course_lib import gnss, kalman, scenarios  # noqa: E402
 
 
-def timed(fn, repeat):
-    times, out = [], None
+def timed(fns, repeat):
+    """Run each of fns `repeat` times, interleaved; (outputs, median CPU seconds) per fn."""
+    times = [[] for _ in fns]
+    outs = [None] * len(fns)
     for _ in range(repeat):
-        t0 = time.process_time()              # CPU time: robust to other processes sharing the cores
-        out = fn()
-        times.append(time.process_time() - t0)
-    return out, float(np.median(times))
+        for i, fn in enumerate(fns):
+            t0 = time.process_time()          # CPU time: robust to other processes sharing the cores
+            outs[i] = fn()
+            times[i].append(time.process_time() - t0)
+    return outs, [float(np.median(t)) for t in times]
 
 
 def filterpy_run(meas, ref):
@@ -67,41 +76,55 @@ def filterpy_run(meas, ref):
         sl = slices[k]
         z = np.concatenate([meas.pr_m[sl], meas.prr_mps[sl]]).reshape(-1, 1)
         R = np.diag(np.concatenate([meas.sigma_pr_m[sl], meas.sigma_prr_mps[sl]]) ** 2)
-        f.update(z, lambda x: model(x, sl)[1], lambda x: model(x, sl)[0], R=R)
+        once = {}
+
+        def both(x, sl=sl, once=once):  # filterpy calls H(x) then h(x) at the same x: evaluate once
+            key = x.tobytes()
+            if key not in once:
+                once.clear()
+                once[key] = model(x, sl)
+            return once[key]
+
+        f.update(z, lambda x: both(x)[1], lambda x: both(x)[0], R=R)
         out[k] = f.x.ravel()
     return out
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--repeat", type=int, default=5, help="runs per timing (median)")
-    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON to FILE")
     args = ap.parse_args(argv)
-    records = {}
+    records, rows = {}, []
     step = Steps()
     for name, build in (("open sky", scenarios.open_sky), ("urban canyon", scenarios.urban_canyon)):
         step(f"{name}: course_lib, without gate, filterpy ({args.repeat} runs each)")
         meas = build().meas
         n_ep = meas.n_epochs
         m_per_epoch = float((np.isfinite(meas.pr_m).sum() + np.isfinite(meas.prr_mps).sum()) / n_ep)
-        _, t_default = timed(lambda: kalman.gnss_ekf(meas), args.repeat)
-        plain, t_plain = timed(lambda: kalman.gnss_ekf(meas, gating=None), args.repeat)
-        fp, t_fp = timed(lambda: filterpy_run(meas, plain), args.repeat)
+        plain = kalman.gnss_ekf(meas, gating=None)
         if not np.all(np.isin(plain.epoch_status, ("init", "update"))):
             raise SystemExit(f"{name}: an epoch was not updated; the filterpy replay assumes every epoch is")
+        (_, plain, fp), (t_default, t_plain, t_fp) = timed(
+            [lambda: kalman.gnss_ekf(meas), lambda: kalman.gnss_ekf(meas, gating=None),
+             lambda: filterpy_run(meas, plain)], args.repeat)
+        diff = float(np.nanmax(np.abs(fp - plain.x)))
         records[name] = {
             "epochs": n_ep, "measurements_per_epoch": round(m_per_epoch, 1),
             "course_lib_us_per_epoch": round(1e6 * t_default / n_ep, 1),
             "course_lib_no_gate_us_per_epoch": round(1e6 * t_plain / n_ep, 1),
             "filterpy_us_per_epoch": round(1e6 * t_fp / n_ep, 1),
             "filterpy_over_course_lib": round(t_fp / t_plain, 2),
-            "max_state_difference": float(np.nanmax(np.abs(fp - plain.x))),
+            "max_state_difference": diff,
         }
+        rows += [{"solver": "course_lib", "scenario": name, "us_per_epoch": 1e6 * t_plain / n_ep, "max_state_diff": diff},
+                 {"solver": "filterpy", "scenario": name, "us_per_epoch": 1e6 * t_fp / n_ep, "max_state_diff": diff}]
     if args.json:
-        print(json.dumps(records, indent=2))
-        return 0
+        with open(args.json, "w") as f:
+            json.dump({"rows": rows, "course_lib_default_gating_us_per_epoch":
+                       {n: r["course_lib_us_per_epoch"] for n, r in records.items()}}, f, indent=2)
     print(f"{'scenario':14s}{'meas/epoch':>11s}{'course_lib':>12s}{'no gate':>10s}{'filterpy':>10s}"
-          f"{'ratio':>7s}{'max |dx|':>11s}   [us per epoch]")
+          f"{'ratio':>7s}{'max |dx|':>11s}   [us per epoch, CPU time; ratio = filterpy / no gate]")
     for name, r in records.items():
         print(f"{name:14s}{r['measurements_per_epoch']:11.1f}{r['course_lib_us_per_epoch']:12.1f}"
               f"{r['course_lib_no_gate_us_per_epoch']:10.1f}{r['filterpy_us_per_epoch']:10.1f}"

@@ -234,6 +234,12 @@ class GnssEkf:
         ok_prr = (np.isfinite(meas.prr_mps) & ok_sv & np.all(np.isfinite(meas.vel_sv_ecef_mps), axis=1)
                   if self.use_doppler else np.zeros(meas.n_rows, bool))
         sig_pr, sig_prr = self.model.sigmas(meas)
+        for name, sig, ok in (("sigma_pr_m", sig_pr, ok_pr), ("sigma_prr_mps", sig_prr, ok_prr)):
+            bad = ok & ~(np.isfinite(sig) & (sig > 0))
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise ValueError(f"{name} must be positive and finite on every row used, got {sig[i]!r} at row {i} "
+                                 f"(epoch {meas.epoch[i]})")
         self.var_pr, self.var_prr = self.r_scale * sig_pr ** 2, self.r_scale * sig_prr ** 2
         self.rows_pr, self.rows_prr = np.flatnonzero(ok_pr), np.flatnonzero(ok_prr)
         self.edges_pr = np.searchsorted(meas.epoch[self.rows_pr], np.arange(N + 1))     # rows of epoch k:
@@ -288,15 +294,17 @@ class GnssEkf:
 
         return h
 
-    def absorb_clock_jump(self, r_pr) -> bool:
+    def absorb_clock_jump(self, r_pr, y=None) -> bool:
         """A receiver clock jump: move each constellation's bias whose median pseudorange innovation
-        exceeds clock_jump_m by that median, and raise its variance by its square. True if any."""
+        exceeds clock_jump_m by that median, and raise its variance by its square. True if any.
+        y: the pseudorange innovations z - h(x) at the current x, if already computed."""
         if r_pr.shape[0] == 0:
             return False
         x = self.ekf.x
         s_pr = self.sys_idx[r_pr]
-        rho, _ = gnss.pseudorange(x[0:3], x[self.i_b][s_pr], self.meas.pos_sv_ecef_m[r_pr])
-        y = self.meas.pr_m[r_pr] - rho
+        if y is None:
+            rho, _ = gnss.pseudorange(x[0:3], x[self.i_b][s_pr], self.meas.pos_sv_ecef_m[r_pr])
+            y = self.meas.pr_m[r_pr] - rho
         if np.abs(y).max() <= self.clock_jump_m:
             return False
         jumped = False
@@ -318,11 +326,19 @@ class GnssEkf:
         if m1 + m2 == 0:
             self.ekf.iterations = 0
             return (0, 0, 0, 0), False
-        jumped = self.absorb_clock_jump(r_pr)
         z = np.concatenate([self.meas.pr_m[r_pr], self.meas.prr_mps[r_prr]])
-        R = np.diag(np.concatenate([self.var_pr[r_pr], self.var_prr[r_prr]]))
-        self.ekf.update(z, self.measurement_model(r_pr, r_prr), R=R, gate=self.gate, loss=self.loss,
-                        iterations=self.n_iter, xtol=self.xtol_m)
+        R = np.concatenate([self.var_pr[r_pr], self.var_prr[r_prr]])        # the diagonal of R
+        h = self.measurement_model(r_pr, r_prr)
+        z_hat, H = h(self.ekf.x)                       # the model, once: clock-jump test and update
+        jumped = self.absorb_clock_jump(r_pr, z[:m1] - z_hat[:m1])
+        if self.n_iter > 1:
+            self.ekf.update(z, h, R=np.diag(R), gate=self.gate, loss=self.loss, iterations=self.n_iter, xtol=self.xtol_m)
+        else:   # the inputs were validated once, in _prepare_rows: the plain update step itself
+            if jumped:
+                z_hat, H = h(self.ekf.x)
+            self.ekf.H = H
+            self.ekf.update_innovation(z - z_hat, H, R, gate=self.gate, loss=self.loss)
+            self.ekf.iterations = 1
         acc = self.ekf.accepted
         n_pr_ok, n_prr_ok = int(acc[:m1].sum()), int(acc[m1:].sum())
         return (n_pr_ok, m1 - n_pr_ok, n_prr_ok, m2 - n_prr_ok), jumped

@@ -35,6 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from ._validate import as_array, as_spd, as_vector
 from .process import clock_q, gnss_process_model, sym_psd, white_acceleration_q
@@ -44,7 +45,6 @@ from .robust import CauchyLike
 __all__ = [
     "KalmanFilter", "ExtendedKalmanFilter", "rts_smoother", "RtsResult", "white_acceleration_q",
     "clock_q", "gnss_process_model", "gnss_ekf", "GnssEkfResult", "GnssEkf", "chi2_gate", "robust_scales",
-    "spd_inverse",
 ]
 
 
@@ -62,18 +62,10 @@ def _matrix(name: str, value, shape: tuple) -> np.ndarray:
     return as_array(name, value, shape=shape)
 
 
-def spd_inverse(S: np.ndarray):
-    """S^-1 of a symmetric positive-definite S by Cholesky (LAPACK potrf + potri), None if S is not PD."""
-    from scipy.linalg import lapack
-
+def _cholesky(S: np.ndarray):
+    """The lower Cholesky factor of a symmetric positive-definite S (LAPACK potrf), None if S is not PD."""
     c, info = lapack.dpotrf(S, lower=1, clean=0)
-    if info != 0:
-        return None
-    inv, info = lapack.dpotri(c, lower=1)
-    if info != 0:
-        return None
-    low = np.tril(inv)
-    return low + np.tril(low, -1).T
+    return c if info == 0 else None
 
 
 def _gate_mode(mode: str) -> str:
@@ -137,60 +129,75 @@ class _GaussianFilter:
         return self.x, self.P
 
     def _gain(self, y, H, R, PHT, gate, loss):
-        """(y, H, R, PHT, S, K, S^-1) after the hard gate and the robust noise scaling; sets accepted/scales."""
-        S = H @ PHT + R
+        """(y, H, R, PHT, S, K, y^T S^-1 y) after the hard gate and the robust noise scaling; sets
+        accepted / scales. R (m, m), or (m,) the variances of a diagonal R (then returned as (m,))."""
+        S = H @ PHT
         m = y.shape[0]
-        scales = np.ones(m)
-        if gate is not None:
-            keep = y * y <= gate * np.diag(S)      # y_i^2 / S_ii <= gate
-            scales[~keep] = np.inf
+        diag_R = R.ndim == 1
+        if diag_R:
+            S.flat[::m + 1] += R
         else:
-            keep = np.ones(m, bool)
-        accepted = keep.copy()
-        if loss is not None and keep.any():
-            f = robust_scales(y[keep], np.diag(S)[keep], loss)
-            scales[keep] = f
+            S += R
+        scales = np.ones(m)
+        S_ii = S.diagonal()
+        keep = None
+        if gate is not None:
+            keep = y * y <= gate * S_ii           # y_i^2 / S_ii <= gate
+            scales[~keep] = np.inf
+        accepted = np.ones(m, bool) if keep is None else keep.copy()
+        if loss is not None:
+            kk = slice(None) if keep is None else keep
+            f = robust_scales(y[kk], S_ii[kk], loss)
+            scales[kk] = f
             # within the loss's width (|u| <= k): Huber and CauchyLike leave R as it is there,
             # Cauchy scales it by at most 2 (a weight of 1/2 or more)
-            accepted[keep] = (f == 1.0) | (y[keep] ** 2 <= loss.k ** 2 * np.diag(S)[keep])
+            accepted[kk] = (f == 1.0) | (y[kk] ** 2 <= loss.k ** 2 * S_ii[kk])
         self.scales = scales
         self.accepted = accepted
-        if not keep.all():
-            y, H, R, PHT = y[keep], H[keep], R[np.ix_(keep, keep)], PHT[:, keep]
+        if keep is not None and not keep.all():
+            y, H, PHT = y[keep], H[keep], PHT[:, keep]
+            R = R[keep] if diag_R else R[np.ix_(keep, keep)]
             S = S[np.ix_(keep, keep)]
-        f = scales[keep]
-        if np.any(f != 1.0):
-            d = np.sqrt(f)
-            R_scaled = R * d[:, None] * d[None, :]
-            S = S + (R_scaled - R)
-            R = R_scaled
+        f = scales if keep is None else scales[keep]
+        if loss is not None and np.any(f != 1.0):
+            if diag_R:
+                S.flat[::y.shape[0] + 1] += R * (f - 1.0)
+                R = R * f
+            else:
+                d = np.sqrt(f)
+                R_scaled = R * d[:, None] * d[None, :]
+                S = S + (R_scaled - R)
+                R = R_scaled
         if y.shape[0] == 0:
-            return y, H, R, PHT, S, np.zeros((self.dim_x, 0)), None
-        S_inv = spd_inverse(S)
-        if S_inv is None:
+            return y, H, R, PHT, S, np.zeros((self.dim_x, 0)), np.nan
+        c = _cholesky(S)
+        if c is None:
             raise ValueError("innovation covariance S = H P H^T + R is not positive definite "
                              f"(smallest eigenvalue {np.linalg.eigvalsh(0.5 * (S + S.T)).min():.3g}): "
                              "check that R is a covariance and P has not lost definiteness")
-        return y, H, R, PHT, S, PHT @ S_inv, S_inv
+        X, _ = lapack.dpotrs(c, np.column_stack([PHT.T, y]), lower=1)   # S^-1 [H P, y]
+        return y, H, R, PHT, S, X[:, :-1].T, float(y @ X[:, -1])
 
     def update_innovation(self, y, H, R, *, gate: float | None = None, loss=None):
-        """The update step from an innovation y (m,) with Jacobian H (m, n) and noise R (m, m).
+        """The update step from an innovation y (m,) with Jacobian H (m, n) and noise R (m, m)
+        (or (m,): the variances of a diagonal R).
 
         gate: hard chi-square gate (components with y_i^2 / S_ii > gate are left out); loss: a
         course_lib.robust.Loss (or its name) scaling each component's noise by 1 / w(u_i),
         u_i = y_i / sqrt(S_ii). After the call: K, y, S (of the components used), nis, accepted
         (components at full weight), scales (1 / w; inf where gated out). Returns (x, P)."""
         loss = robust.kernel(loss)
-        y, H, R, PHT, S, K, S_inv = self._gain(np.asarray(y, float), np.asarray(H, float), np.asarray(R, float),
-                                        self.P @ np.asarray(H, float).T, gate, loss)
+        H = np.asarray(H, float)
+        y, H, R, PHT, S, K, nis = self._gain(np.asarray(y, float), H, np.asarray(R, float), self.P @ H.T, gate, loss)
         if y.shape[0] == 0:
             self.K, self.y, self.S, self.nis = K, y, S, np.nan
             self.x_post, self.P_post = self.x.copy(), self.P.copy()
             return self.x, self.P
-        self.nis = float(y @ S_inv @ y)
+        self.nis = nis
         self.x = self.x + K @ y
         I_KH = self._I - K @ H
-        self.P = I_KH @ self.P @ I_KH.T + K @ R @ K.T
+        KR = K * R if R.ndim == 1 else K @ R
+        self.P = I_KH @ self.P @ I_KH.T + KR @ K.T
         self.K, self.y, self.S = K, y, S
         self.iterations = 1
         self.x_post, self.P_post = self.x.copy(), self.P.copy()
