@@ -274,6 +274,41 @@ def test_robust_fgo_down_weights_injected_outliers(loss):
         assert abs(G.cost(x + e) - G.cost(x - e)) / 2e-3 < 1e-3 * max(1.0, f0) ** 0.5
 
 
+@pytest.mark.parametrize("loss", ["huber", "cauchy"])
+def test_robust_solve_reaches_scipys_robust_minimum(loss):
+    """The robust solve (IRLS, then Newton on rho'') ends at the minimum that
+    scipy.optimize.least_squares finds with the same kernel on the pseudorange rows (its loss acts on
+    z = r^2: rho_s(z) = 2 rho(sqrt(z))), started from the same point, to 1e-9 in the cost; converged
+    by optim's step or gradient test in a few steps."""
+    meas = simulate(20, 8, seed=6, n_outliers=12)
+    k = 1.345 if loss == "huber" else 2.3849
+    cfg = fgo.GnssFgoConfig(loss=loss, loss_k=k)
+    G, x0 = fgo.build_gnss_graph(meas, cfg, x0=start_near_truth(meas, cfg.layout(meas)))
+    res = fgo.solve(G, x0, covariance=False)
+    assert res.converged and res.iterations <= 15, res.message
+    n_pr = G.kind("pseudorange").n_rows
+
+    def rho_s(z):
+        out = np.vstack([z, np.ones_like(z), np.zeros_like(z)])
+        zp = z[:n_pr]
+        if loss == "huber":
+            big, sq = zp > k * k, np.sqrt(zp)
+            out[0, :n_pr] = np.where(big, 2 * k * sq - k * k, zp)
+            out[1, :n_pr] = np.where(big, k / np.maximum(sq, 1e-300), 1.0)
+            out[2, :n_pr] = np.where(big, -0.5 * k / np.maximum(sq * zp, 1e-300), 0.0)
+        else:
+            t = 1.0 + zp / k**2
+            out[:, :n_pr] = [k**2 * np.log1p(zp / k**2), 1.0 / t, -1.0 / (k**2 * t * t)]
+        return out
+
+    G.reset_weights()
+    ref = scipy.optimize.least_squares(G.residual, x0.ravel(), jac=lambda x: G.jacobian(x).toarray()
+                                       if hasattr(G.jacobian(x), "toarray") else G.jacobian(x), loss=rho_s,
+                                       method="trf", xtol=1e-15, ftol=1e-15, gtol=1e-15, x_scale="jac", max_nfev=2000)
+    assert res.cost <= ref.cost * (1 + 1e-9)
+    assert res.cost == pytest.approx(ref.cost, rel=1e-9)
+
+
 def test_full_length_sliding_window_equals_batch():
     meas = simulate(25, 8, seed=7, two_systems=True)
     cfg = fgo.GnssFgoConfig()
