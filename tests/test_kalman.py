@@ -796,3 +796,27 @@ def test_ekf_on_the_real_urban_canyon_with_raw_clock_jumps(data_dir):
     assert e["mean_m"] < w["mean_m"] and e["max_m"] < w["max_m"]
     paper = datasets.PAPER_TABLE["EKF"]
     assert e["mean_m"] < paper["mean_m"] and e["max_m"] < paper["max_m"]
+
+
+@pytest.mark.parametrize("loss, gate", [(None, None), ("huber", None), ("cauchy_like", None), (None, 3.84)])
+def test_update_with_the_diagonal_of_R_is_the_update_with_R(loss, gate):
+    """update_innovation(y, H, r) with r (m,) the variances of a diagonal R (what the GNSS EKF passes)
+    gives the update with R = diag(r) (gated, robust or plain) to 1e-12, against filterpy's update
+    where no component is gated or down-weighted."""
+    rng = np.random.default_rng(7)
+    n, m = 5, 6
+    A = rng.normal(size=(n, n))
+    P0, H = A @ A.T + n * np.eye(n), rng.normal(size=(m, n))
+    r, y = rng.uniform(0.5, 2.0, m), rng.normal(size=m) * np.r_[1.0, 1.0, 8.0, 1.0, 1.0, 1.0]
+    full, diag = kalman.KalmanFilter(np.zeros(n), P0), kalman.KalmanFilter(np.zeros(n), P0)
+    full.update_innovation(y, H, np.diag(r), gate=gate, loss=loss)
+    diag.update_innovation(y, H, r, gate=gate, loss=loss)
+    np.testing.assert_allclose(diag.x, full.x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(diag.P, full.P, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(diag.accepted, full.accepted)
+    if loss is None and gate is None:
+        fp = FpKF(dim_x=n, dim_z=m)
+        fp.x, fp.P, fp.H, fp.R = np.zeros((n, 1)), P0.copy(), H, np.diag(r)
+        fp.update((y + 0.0).reshape(-1, 1))
+        np.testing.assert_allclose(diag.x, fp.x.ravel(), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(diag.P, fp.P, rtol=1e-10, atol=1e-12)
