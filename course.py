@@ -9,6 +9,8 @@
 
     python3 course.py grade ...   instructors: grade an assignment with nbgrader (README, "For instructors");
                                   `grade lab` opens the instructor's JupyterLab (formgrader)
+    python3 course.py edition DIR [--zip] [--with-practice-solutions]
+                                  instructors: the student edition (no solutions, no answer keys) in DIR
 
 Extra arguments after `test` go to pytest (e.g. `python3 course.py test tests/test_optim.py -x`).
 """
@@ -167,8 +169,18 @@ def site(args: list[str]) -> int:
     return subprocess.call([str(py), str(ROOT / "tools" / "build_site.py"), *args], cwd=ROOT)
 
 
+def edition(args: list[str]) -> int:
+    """The student edition in a folder (and a zip): tools/edition.py, run with this Python (nbformat)."""
+    try:
+        import nbformat  # noqa: F401  (the tool needs it; the venv has it)
+        py = Path(sys.executable)
+    except ImportError:
+        py = setup()
+    return subprocess.call([str(py), str(ROOT / "tools" / "edition.py"), *args], cwd=ROOT)
+
+
 def main(argv: list[str]) -> int:
-    commands = {"lab": lab, "test": test, "grade": grade, "data": data, "site": site}
+    commands = {"lab": lab, "test": test, "grade": grade, "data": data, "site": site, "edition": edition}
     if not argv or argv[0] not in (*commands, "setup"):
         print(__doc__)
         return 2

@@ -20,7 +20,10 @@ numeric("01.posterior_sigma", "posterior sigma (prior + one fix)", unit="m", rto
                                                     "two sources adds their informations 1/sigma^2."),
             (lambda a: a > min(sigma_prior_m, sigma_meas_m),
              "the posterior is never less certain than the better of the two sources.")],
-        first_hint="Informations add: 1/sigma_post^2 = 1/sigma_p^2 + 1/sigma_z^2.",
+        idea=("Fusing a prior and one fix: in §4 the informations (inverse variances) of the two "
+              "sources combine. Which is the posterior's sigma, its information or the root of "
+              "something?"),
+        gap=("1/sigma_post^2 = 1/sigma_p^2 + __ ; then sigma_post = __ (a square root)."),
         example=lambda: dict(sigma_prior_m=3.0, sigma_meas_m=4.0))
 
 
@@ -37,7 +40,9 @@ numeric("01.map_estimate", "MAP estimate (prior + one fix)", unit="m", rtol=1e-4
              "the weights are swapped: the more certain source must pull harder."),
             ((x_prior_m / sigma_prior_m + z_m / sigma_meas_m) / (1 / sigma_prior_m + 1 / sigma_meas_m),
              "weights are the inverse variances 1/sigma^2, not 1/sigma.")],
-        first_hint="Minimise (x - x_prior)^2 / (2 sigma_p^2) + (z - x)^2 / (2 sigma_z^2): set the derivative to zero.",
+        idea=("§4 derives the MAP estimate in one dimension: the cost has one quadratic term per "
+              "source, each weighted by how certain that source is. Set its derivative to zero."),
+        gap=("x_MAP = (w_p x_prior + w_z z) / (__ + __) with weights w = __ (in terms of sigma)."),
         example=lambda: dict(x_prior_m=0.0, sigma_prior_m=3.0, z_m=10.0, sigma_meas_m=4.0))
 
 
@@ -55,7 +60,10 @@ numeric("01.mle", "maximum-likelihood estimate of the fixes", unit="m", rtol=1e-
             (float(np.mean([x_prior_m, *z_m])), "you counted the prior as one more fix: the MLE has no prior."),
             (float(np.median(z_m)), "the median is the MLE for Laplace noise; with Gaussian noise of equal sigma the "
                                     "likelihood peaks elsewhere.")],
-        first_hint="The MLE maximises p(z | x) = prod_i N(z_i; x, sigma^2): minimise sum_i (z_i - x)^2.",
+        idea=("§7: the MLE maximises the likelihood p(z | x) of the fixes alone. What does the "
+              "prior contribute to it?"),
+        gap=("minimise sum_i (z_i - x)^2 / (2 sigma^2): with equal sigmas the minimiser is the __"
+             " of the z_i."),
         example=lambda: dict(z_m=(104.2, 101.1, 105.9), sigma_meas_m=3.0, x_prior_m=100.0, sigma_prior_m=4.0))
 
 choice("01.factor_kind", "factor of a motion model", answer="propagation",
@@ -64,4 +72,6 @@ choice("01.factor_kind", "factor of a motion model", answer="propagation",
                                "GNSS; a motion model links x_k to x_(k-1).",
                      "likelihood": "the likelihood p(z_k | x_k) is the update factor; a motion model links two states.",
                      "prior": "the prior p(x_0) is used once, at the start; a motion model links every x_k to x_(k-1)."},
-       first_hint="Which factor of the recursion links x_k to x_(k-1), with the control input u_k?")
+       idea=("§2 names the two kinds of factor of the recursion: one comes from a measurement, "
+             "the other links two consecutive states."),
+       gap=("p(x_k | x_(k-1), u_k) is the __ factor; p(z_k | x_k) is the update factor."))

@@ -19,7 +19,9 @@ numeric("02.weighted_mean", "weighted least-squares estimate of one quantity", u
             (_wmean(z_m, 1.0 / np.asarray(sigma_m, dtype=float)), "weights are inverse variances 1/sigma^2, not 1/sigma."),
             (_wmean(z_m, np.asarray(sigma_m, dtype=float) ** 2), "the weights are upside down: a noisier measurement "
                                                                  "must count less, w = 1/sigma^2.")],
-        first_hint="With H = [1, 1, ...]^T the normal equations give x = sum(w_i z_i) / sum(w_i), w_i = 1/sigma_i^2.",
+        idea=("One unknown measured several times: the normal equations of §2 with H a column of "
+              "ones. Each measurement counts by its weight, the inverse of its variance."),
+        gap=("x = sum(w_i z_i) / __, with w_i = 1 / __."),
         example=lambda: dict(z_m=(1.0, 2.0, 6.0), sigma_m=(1.0, 1.0, 2.0)))
 
 
@@ -42,13 +44,15 @@ numeric("02.sigma_p0", "1-sigma of the fitted p0", unit="m", rtol=1e-4,
         mistakes=lambda e, t_s, sigma_m: [
             (e ** 2, "that is the variance [Sigma_x]_00 (m^2): take its square root."),
             (float(np.sqrt(1.0 / _normal_matrix(t_s, 1.0 / np.asarray(sigma_m, dtype=float) ** 2)[0, 0])),
-             "you inverted one diagonal entry, 1/(H^T W H)_00 (sigma^2/(J^T J)_00 for equal sigmas): invert the whole "
-             "matrix first, then take [(H^T W H)^-1]_00; the speed is estimated together with p0."),
+             "you inverted one diagonal entry of the normal matrix: invert the whole matrix first, then read its entry; "
+             "the speed is estimated together with p0 and shares its uncertainty."),
             (float(np.sqrt(np.linalg.inv(_normal_matrix(t_s, 1.0 / np.asarray(sigma_m, dtype=float)))[0, 0])),
              "the weights are 1/sigma^2, not 1/sigma."),
             (float(np.sqrt(np.linalg.inv(_normal_matrix(t_s, np.ones(len(t_s))))[0, 0])),
-             "you left out the weights: Sigma_x = (H^T Sigma^-1 H)^-1 with Sigma = diag(sigma_i^2).")],
-        first_hint="Sigma_x = (H^T Sigma^-1 H)^-1 with rows h_i = [1, t_i]; the answer is sqrt of its (0, 0) entry.",
+             "you left out the weights: the last two points are noisier and must count less.")],
+        idea=("§5: the covariance of the estimate comes from the weighted normal matrix of the "
+              "line fit (rows [1, t_i]); p0 is estimated together with the speed."),
+        gap=("Sigma_x = (H^T __ H)^-1 ; sigma of p0 = sqrt of its (__, __) entry."),
         example=lambda: dict(t_s=(0.0, 1.0, 2.0, 3.0, 4.0), sigma_m=(1.0, 1.0, 1.0, 2.0, 2.0)))
 
 
@@ -72,9 +76,13 @@ def _wls_with(weight):
 
 
 function("02.my_wls", "my_wls", reference=_wls_reference, cases=_wls_cases, rtol=1e-8,
+         forbidden=(lsq.solve, lsq.normal_equations),
          mistakes=[(lambda H, z, sigma: np.linalg.lstsq(H, z, rcond=None)[0],
                     "that is ordinary least squares: the weights 1/sigma^2 are missing."),
                    (_wls_with(lambda s: 1.0 / s), "weights are 1/sigma^2, not 1/sigma."),
-                   (_wls_with(lambda s: s ** 2), "W = Sigma^-1 = diag(1/sigma^2): you used Sigma itself.")],
-         first_hint="Solve (H^T W H) x = H^T W z with W = diag(1/sigma^2), or whiten the rows by 1/sigma and use "
-                    "np.linalg.lstsq.")
+                   (_wls_with(lambda s: s ** 2), "you weighted by the variances themselves: a noisier row must count less, not more.")],
+         idea=("§3 writes weighted least squares in ten lines: weight each row by its "
+               "measurement's certainty, then solve the normal equations (or whiten and use an "
+               "ordinary solver)."),
+         gap=("solve (H^T W H) x = H^T W z with W = diag(__), or divide each row of H and z by __"
+              " and call np.linalg.lstsq."))

@@ -18,12 +18,14 @@ def _newton_dx(problem, x):
 numeric("04.newton_step", "Newton step dx", unit="m", rtol=1e-6,
         solve=_newton_dx,
         mistakes=lambda e, problem, x: [
-            (-_g(problem, x), "that is -g, the steepest-descent direction: Newton solves (nabla^2 e) dx = -g."),
-            (-e, "the sign: the right-hand side is -g."),
+            (-_g(problem, x), "that is -g, the steepest-descent direction: Newton's step also uses the curvature."),
+            (-e, "the sign is wrong: the step must go downhill."),
             (np.asarray(x, dtype=float) + e, "that is the new iterate x_1 = x_0 + dx; the question asks for the step dx."),
             (np.linalg.solve(problem.jacobian(x).T @ problem.jacobian(x), -_g(problem, x)),
-             "that is the Gauss-Newton step (J^T J): Newton uses the full Hessian J^T J + sum_i r_i nabla^2 r_i.")],
-        first_hint="Solve (nabla^2 e) dx = -g at x, with g = J^T r and nabla^2 e = problem.hessian(x).",
+             "that is the Gauss-Newton step (J^T J): Newton uses the full Hessian, problem.hessian.")],
+        idea=("§'Derivation': Newton minimises the second-order Taylor model at x; its step uses "
+              "the full Hessian (problem.hessian) and the gradient."),
+        gap=("solve (nabla^2 e) dx = __ at x, with g = J^T r."),
         example=lambda: dict(problem=optim.example_problem(), x=optim.example_problem().x0_m))
 
 
@@ -39,7 +41,9 @@ numeric("04.hessian_min_eig", "smallest Hessian eigenvalue", unit="", rtol=1e-6,
             (float(_eigs(problem, x).max()), "that is the largest eigenvalue."),
             (float(np.diag(problem.hessian(x)).min()), "that is the smallest diagonal entry, not an eigenvalue: use "
                                                        "np.linalg.eigvalsh.")],
-        first_hint="np.linalg.eigvalsh(problem.hessian(x)) gives the eigenvalues in ascending order.",
+        idea=("§'Where it fails': the full Hessian, not J^T J, decides whether Newton's model has"
+              " a minimum. Which numpy routine gives the eigenvalues of a symmetric matrix?"),
+        gap=("np.linalg.__(problem.hessian(x)) gives them in ascending order; take the __ one."),
         example=lambda: dict(problem=optim.example_problem(), x=np.array([20.0, 3.0])))
 
 choice("04.quadratic", "quadratic convergence", answer="taylor",
@@ -48,4 +52,7 @@ choice("04.quadratic", "quadratic convergence", answer="taylor",
                                      "explain the squaring.",
                      "quadratic cost": "the cost of ranging is not a quadratic: its Hessian changes from point to "
                                        "point."},
-       first_hint="Near the minimum, how good is the second-order Taylor model, and what happens to its error?")
+       idea=("Near the minimum, how good is the local model of the cost that Newton minimises at each "
+             "step, and how does its error shrink from one step to the next?"),
+       gap=("the model's error is O(||dx||^__): each step's error is about the square of the last"
+            " one's."))

@@ -23,12 +23,15 @@ numeric("05.gn_step", "Gauss-Newton step dx at x0",
         mistakes=lambda expected, problem, x: [
             (np.linalg.solve(problem.hessian(x), -problem.jacobian(x).T @ problem.residual(x)),
              "that is Newton's step with the full Hessian; Gauss-Newton uses J^T J."),
-            (-expected, "the sign: with r = h(x) - z, J^T J dx = -J^T r."),
+            (-expected, "the sign is wrong: with r = h(x) - z the step must lower the residuals."),
             (np.asarray(x, float) + expected, "that is the new iterate x_1 = x_0 + dx; the exercise asks for the "
                                               "step dx itself."),
             (-problem.jacobian(x).T @ problem.residual(x), "-J^T r is the steepest-descent direction; the "
-                                                            "Gauss-Newton step solves (J^T J) dx = -J^T r.")],
-        first_hint="Build J and r at x0, then solve (J^T J) dx = -J^T r with np.linalg.solve.",
+                                                            "Gauss-Newton step also uses J^T J.")],
+        idea=("§'Derivation': Gauss-Newton linearises the residual at x0 and solves the linear "
+              "least-squares problem in the step; J and r come from problem.jacobian and "
+              "problem.residual."),
+        gap=("solve (J^T J) dx = __ with J and r at x0."),
         example=_example)
 
 
@@ -47,21 +50,26 @@ numeric("05.sigma_x1", "1-sigma of x_1 at the estimate",
         mistakes=lambda expected, problem, x: [
             (expected ** 2, "that is the variance in m^2; take the square root."),
             (np.sqrt(problem.sigma_m ** 2 / (problem.jacobian(x).T @ problem.jacobian(x))[0, 0]),
-             "that inverts only one entry: take the (0, 0) entry of the inverse, [(J^T J)^-1]_00, not "
-             "1 / (J^T J)_00 (x_1 and x_2 are correlated)."),
-            (expected / problem.sigma_m, "scale by sigma^2 first: these ranges are not whitened, "
-                                         "Sigma_x = sigma^2 (J^T J)^-1.")],
-        first_hint="Sigma_x = sigma^2 (J^T J)^-1 at the estimate; the 1-sigma of x_1 is the square root of its "
-                   "(0, 0) entry.",
+             "that inverts only one entry of J^T J: invert the whole matrix, then read its entry "
+             "(x_1 and x_2 are correlated)."),
+            (expected / problem.sigma_m, "the range noise is missing: these residuals are not "
+                                         "whitened, so the covariance carries the noise variance.")],
+        idea=("§'Covariance of the estimate': at the estimate the covariance is the inverse of "
+              "the normal matrix, scaled by the noise of these (unwhitened) ranges."),
+        gap=("Sigma_x = __ (J^T J)^-1 at the estimate; sigma of x_1 = sqrt of entry (__, __)."),
         example=_estimate)
 
 
 choice("05.exact_when", "when J^T J is Newton's Hessian exactly", answer="zero or linear residuals",
-       accept=("linear or zero residuals",),
+       accept=("linear or zero residuals", "linear residuals", "zero residuals", "linear", "zero", "affine residuals",
+               "residuals zero or linear", "residuals linear or zero", "linear model"),
        explanations={"small step": "the dropped term sum_i r_i nabla^2 r_i does not depend on the step.",
                      "square J": "the shape of J does not matter; the residuals and their curvature do.",
                      "good start": "a good start makes Gauss-Newton converge, but the dropped term is still there."},
-       first_hint="Compare nabla^2 e = J^T J + sum_i r_i nabla^2 r_i with J^T J: when is the sum zero?")
+       idea=("Compare Newton's Hessian, J^T J plus a sum of residual-weighted curvatures, with "
+             "J^T J: when is that sum zero?"),
+       gap=("the dropped term is sum_i r_i nabla^2 r_i: it vanishes when every r_i is __ or every"
+            " nabla^2 r_i is __."))
 
 
 def _scaled_step(residual, jacobian, x):
@@ -84,16 +92,19 @@ def _step_mistakes(expected, residual, jacobian, x):
     dx = np.linalg.lstsq(J, -r, rcond=None)[0]
     D2 = np.einsum("ij,ij->j", J, J)
     return [(np.linalg.norm(dx) / np.linalg.norm(x),
-             "that is the unscaled step: a small unknown's step vanishes beside a large one's. Weigh component j "
-             "by the column norm ||J_j|| (D = diag of the column norms)."),
+             "that is the unscaled step: a small unknown's step vanishes beside a large one's. Weigh each "
+             "component by the size of its column of J."),
             (np.linalg.norm(D2 * dx) / np.linalg.norm(D2 * x),
              "D holds the column norms ||J_j||, not their squares diag(J^T J)."),
             (np.linalg.norm(np.linalg.norm(J, axis=0) * dx),
-             "the test is relative: divide ||D dx|| by ||D x||.")]
+             "the test is relative to the size of x, scaled the same way.")]
 
 
-numeric("05.scaled_step", "relative scaled Gauss-Newton step ||D dx|| / ||D x||",
+numeric("05.scaled_step", "relative scaled Gauss-Newton step",
         solve=_scaled_step, rtol=1e-6, mistakes=_step_mistakes,
-        first_hint="dx is the Gauss-Newton step at x (np.linalg.lstsq(J, -r)); D = np.linalg.norm(J, axis=0) "
-                   "holds the column norms; compare ||D dx|| with ||D x||.",
+        idea=("§'When to stop': the step test weighs each unknown by its column of J, so that an "
+              "unknown of small size is not ignored beside a large one; the test is relative to "
+              "the size of x."),
+        gap=("dx = Gauss-Newton step at x; D = diag of the column __ of J; the test is ||D dx|| /"
+             " ||__||."),
         example=_two_scales)

@@ -22,9 +22,9 @@ def _lm(problem, x, mu, d=None):
 def _lm_mistakes(expected, problem, x, mu):
     J, r = problem.jacobian(x), problem.residual(x)
     g = J.T @ r
-    return [(-expected, "the sign: (J^T J + mu I) dx = -J^T r."),
+    return [(-expected, "the sign is wrong: the damped step must still go downhill."),
             (np.linalg.solve(J.T @ J, -g), "that is the Gauss-Newton step (mu = 0)."),
-            (-g / mu, "that is the large-mu limit -g / mu; at this mu J^T J still matters."),
+            (-g / mu, "that is the large-mu limit; at this mu J^T J still matters."),
             (_lm(problem, x, mu, np.diag(J.T @ J)), "that is Marquardt's scaling D = diag(J^T J); this exercise "
                                                     "damps with D = I."),
             (np.asarray(x, float) + expected, "that is the trial point x + dx; the exercise asks for the step dx.")]
@@ -32,16 +32,21 @@ def _lm_mistakes(expected, problem, x, mu):
 
 numeric("06.lm_step", "LM step at x0 with D = I",
         solve=_lm, unit="m", rtol=1e-6, mistakes=_lm_mistakes,
-        first_hint="Solve (J^T J + mu I) dx = -J^T r at x0 (np.eye(2) for I).",
+        idea=("§'Derivation': LM adds a damping term mu D to Gauss-Newton's normal matrix; here D"
+              " is the identity."),
+        gap=("solve (J^T J + __) dx = -J^T r at x0."),
         example=_example)
 
 numeric("06.alpha", "equivalent gradient-descent step size alpha",
         solve=lambda mu: 1.0 / mu, rtol=1e-6,
         mistakes=lambda expected, mu: [
-            (mu, "mu dx ~ -g, so dx ~ -g / mu: alpha = 1 / mu, not mu."),
-            (1.0 / mu ** 2, "one power of mu: mu dx ~ -g gives alpha = 1 / mu."),
+            (mu, "you gave mu itself: mu multiplies dx in the damped equation, alpha multiplies g in dx = -alpha g."),
+            (1.0 / mu ** 2, "one power of mu too many: mu appears once in the damped equation."),
             (-1.0 / mu, "alpha is a positive step length; the minus sign is in dx = -alpha g.")],
-        first_hint="For mu much larger than the entries of J^T J, (J^T J + mu I) dx = -g becomes mu dx ~ -g.",
+        idea=("§'mu large': when mu dwarfs the entries of J^T J, the LM equation loses J^T J. "
+              "Compare what is left with a gradient-descent step, dx along -g scaled by alpha."),
+        gap=("for large mu, (J^T J + mu I) dx = -g becomes __ dx ~ -g; read alpha off dx = -alpha"
+             " g."),
         example=lambda: dict(mu=1e4))
 
 
@@ -54,16 +59,18 @@ def _gain(problem, x, mu):
     return actual, predicted
 
 
-numeric("06.gain_ratio", "gain ratio rho = actual / predicted decrease",
+numeric("06.gain_ratio", "gain ratio rho = actual / predicted decrease", halves=True,
         solve=lambda problem, x, mu: _gain(problem, x, mu)[0] / _gain(problem, x, mu)[1], rtol=1e-6,
         mistakes=lambda expected, problem, x, mu: [
-            (1.0 / expected, "upside down: rho = actual decrease / predicted decrease."),
+            (1.0 / expected, "upside down: the ratio is the other way round."),
             (-expected, "the sign: the actual decrease is e(x) - e(x + dx), positive when the cost drops."),
             (_gain(problem, x, mu)[0] / (0.5 * float(np.sum(np.square(problem.jacobian(x) @ _lm(problem, x, mu))))),
-             "the predicted decrease of the damped model is L(0) - L(dx) = 1/2 dx^T (mu dx - g); 1/2 ||J dx||^2 "
-             "leaves out the damping term.")],
-        first_hint="actual = e(x) - e(x + dx); predicted = L(0) - L(dx) = 1/2 dx^T (mu dx - g) for the linear "
-                   "model L; rho is their ratio.",
+             "1/2 ||J dx||^2 is not the decrease the damped model predicts: it leaves out the damping term and "
+             "the gradient.")],
+        idea=("§'Derivation': the gain ratio compares the decrease the cost really had with the "
+              "decrease the damped linear model predicted for the same step."),
+        gap=("rho = [e(x) - e(x + dx)] / [L(0) - L(dx)], with L(0) - L(dx) = 1/2 dx^T (__ dx - "
+             "g)."),
         example=lambda: dict(problem=optim.example_problem(), x=np.array([60.0, 0.0]), mu=1.0))
 
 choice("06.after_failure", "what LM does after a trial step raised the cost", answer="reject and increase mu",
@@ -71,4 +78,6 @@ choice("06.after_failure", "what LM does after a trial step raised the cost", an
                                                "that lower the cost.",
                      "accept and increase mu": "a step that raises the cost is never kept.",
                      "keep mu and retry": "the same mu gives the same step again: nothing would change."},
-       first_hint="A larger mu gives a shorter, more gradient-like step.")
+       idea=("A larger mu gives a shorter, more gradient-like step. What should happen to a step "
+             "that made things worse, and to mu?"),
+       gap=("a trial that raises the cost is __; the next trial uses a __ mu."))

@@ -21,27 +21,31 @@ def _gain(P_prior, H, R):
 def _gain_mistakes(e, P_prior, H, R):
     P, H, R = _arrays(P_prior, H, R)
     S = H @ P @ H.T + R
-    return [(P @ H.T @ np.linalg.inv(R), "divide by S = H P^- H^T + R, the innovation covariance, not by R alone."),
-            (P @ H.T @ S, "K = P^- H^T S^-1: invert S."),
-            (H.T @ np.linalg.inv(S), "the gain starts with the prior covariance: K = P^- H^T S^-1."),
+    return [(P @ H.T @ np.linalg.inv(R), "you divided by R alone: the gain divides by the innovation covariance, which also holds the prediction's uncertainty."),
+            (P @ H.T @ S, "you multiplied by the innovation covariance: it must be inverted."),
+            (H.T @ np.linalg.inv(S), "the prior covariance P^- is missing from the gain."),
             (R @ np.linalg.inv(S) if R.shape == P.shape else (np.eye(len(P)) - P @ H.T @ np.linalg.inv(S) @ H)[:, :1],
-             "that weights the prediction, not the measurement: K = P^- H^T S^-1.")]
+             "that weights the prediction, not the measurement.")]
 
 
 numeric("09.kf_gain", "Kalman gain K", unit="", rtol=1e-6,
         solve=_gain, mistakes=_gain_mistakes,
-        first_hint="S = H P^- H^T + R, then K = P^- H^T S^-1 (shape n x m).",
+        idea=("§1-2: the gain weighs the prediction's covariance against the innovation's "
+              "covariance; its shape is state size x measurement size."),
+        gap=("S = H P^- H^T + __, then K = P^- H^T __ (shape n x m)."),
         example=lambda: dict(P_prior=np.array([[4.0, 1.0], [1.0, 2.0]]), H=np.array([[1.0, 0.0]]),
                              R=np.array([[12.0]])))
 
 numeric("09.q_pp", "position variance Q_pp of one prediction", unit="m^2", rtol=1e-6,
-        solve=lambda q, dt_s: float(kalman.white_acceleration_q(dt_s, q)[0, 0]),
+        solve=lambda q, dt_s: float(kalman.white_acceleration_q(dt_s, q)[0, 0]), halves=True,
         mistakes=lambda e, q, dt_s: [
-            (q * dt_s ** 2 / 2, "q dt^2 / 2 is the position-velocity covariance Q_pv; Q_pp integrates tau^2."),
+            (q * dt_s ** 2 / 2, "that is the position-velocity covariance Q_pv; Q_pp integrates one power of tau more."),
             (q * dt_s, "q dt is the velocity variance Q_vv; the position integrates the velocity once more."),
-            (q * dt_s ** 3, "integrate tau^2 from 0 to dt: dt^3 / 3."),
-            (q * dt_s ** 2, "integrate tau^2 from 0 to dt: dt^3 / 3, not dt^2.")],
-        first_hint="Q = int_0^dt Phi(tau) G q G^T Phi(tau)^T dtau with Phi(tau) = [[1, tau], [0, 1]], G = [0, 1]^T.",
+            (q * dt_s ** 3, "the integral of tau^2 from 0 to dt is not dt^3: a factor is missing."),
+            (q * dt_s ** 2, "the power of dt is too low: the position integrates the acceleration twice.")],
+        idea=("§3: Q integrates the white acceleration's effect over one step: the velocity "
+              "integrates it once, the position twice."),
+        gap=("Q_pp = q * int_0^dt tau^__ dtau."),
         example=lambda: dict(q=0.5, dt_s=4.0))
 
 
@@ -56,12 +60,16 @@ def _update_cases(**_):
 
 
 function("09.kf_update_1d", "kf_update_1d", reference=_update_1d, cases=_update_cases, rtol=1e-9, atol=1e-12,
+         forbidden=(kalman.KalmanFilter.update, kalman.KalmanFilter.update_innovation),
          mistakes=[(lambda x, P, z, R: (x + P / R * (z - x), (1 - P / R) * P),
-                    "K divides by S = P^- + R, not by R."),
+                    "K divides by the innovation variance, which also holds P^-, not by R alone."),
                    (lambda x, P, z, R: (x + P / (P + R) * (z - x), P - P / (P + R)),
-                    "P^+ = (1 - K) P^-: K multiplies P^-, it is not subtracted from it."),
+                    "the variance update: K multiplies P^-, it is not subtracted from it."),
                    (lambda x, P, z, R: (x + P / (P + R) * (x - z), (1 - P / (P + R)) * P),
                     "the innovation is z - x^- (measured minus predicted): the update moves towards z."),
                    (lambda x, P, z, R: (x + P / (P + R) * (z - x), P),
-                    "the update also shrinks the variance: P^+ = (1 - K) P^-.")],
-         first_hint="K = P^- / (P^- + R), x^+ = x^- + K (z - x^-), P^+ = (1 - K) P^-; return (x_post, P_post).")
+                    "the update also shrinks the variance.")],
+         idea=("§2 writes the 1-D filter in ten lines: a gain from the two variances, a "
+               "correction along the innovation, a smaller variance after the update."),
+         gap=("K = P^- / (P^- + __); x^+ = x^- + K (__ - x^-); P^+ = (1 - __) P^-; return "
+              "(x_post, P_post)."))

@@ -21,6 +21,11 @@ def _sagnac_m(p_rx_m, p_sv_m):
     return gnss.OMEGA_E_RADPS / gnss.C_MPS * (s[0] * p[1] - s[1] * p[0])
 
 
+def _by_hand(p_rx_m, b_m, p_sv_m, rho_m, sigma_m):
+    """The same residual written out (what the likely mistakes are built from)."""
+    return (_range_m(p_rx_m, p_sv_m) + _sagnac_m(p_rx_m, p_sv_m) + b_m - rho_m) / sigma_m
+
+
 def _pr_cases(**ctx):
     rng = np.random.default_rng(12)
     cases = []
@@ -37,21 +42,23 @@ def _pr_cases(**ctx):
 
 function(
     "12.pr_residual", "the whitened residual of one pseudorange factor",
-    reference=_pr_residual, cases=_pr_cases,
+    reference=_pr_residual, cases=_pr_cases, forbidden=(gnss.pseudorange, gnss.geometric_range),
     mistakes=[
-        (lambda p, b, s, rho, sig: -_pr_residual(p, b, s, rho, sig),
+        (lambda p, b, s, rho, sig: -_by_hand(p, b, s, rho, sig),
          "the sign: the residual is predicted minus measured, r = (h(x) - z) / sigma"),
-        (lambda p, b, s, rho, sig: _pr_residual(p, b, s, rho, sig) * sig,
+        (lambda p, b, s, rho, sig: _by_hand(p, b, s, rho, sig) * sig,
          "not whitened: divide h(x) - z by the pseudorange sigma"),
-        (lambda p, b, s, rho, sig: _pr_residual(p, b, s, rho, sig) / sig,
+        (lambda p, b, s, rho, sig: _by_hand(p, b, s, rho, sig) / sig,
          "divided by sigma^2: the whitened residual divides by sigma once (its square then carries 1/sigma^2)"),
         (lambda p, b, s, rho, sig: (_range_m(p, s) + b - rho) / sig,
-         "the Sagnac term is missing: (omega_e / c)(x_s y - y_s x), the Earth's rotation during the flight"),
+         "the Sagnac term is missing: the Earth turns during the signal's flight (notebook 08)"),
         (lambda p, b, s, rho, sig: (_range_m(p, s) + _sagnac_m(p, s) - rho) / sig,
          "the receiver clock bias b is missing: it adds to every pseudorange of the epoch"),
     ],
-    first_hint="h(x) = ||p_sv - p_rx|| + (omega_e / c)(x_s y - y_s x) + b (gnss.OMEGA_E_RADPS, gnss.C_MPS); "
-               "return (h(x) - rho) / sigma as a float.",
+    idea=("§5: the pseudorange factor's residual is predicted minus measured, whitened by the "
+          "sigma; the prediction is notebook 08's full model with the Sagnac term and the clock."),
+    gap=("r = (||p_sv - p_rx|| + (omega_e / c)(x_s y - y_s x) + __ - rho) / __ "
+         "(gnss.OMEGA_E_RADPS, gnss.C_MPS)."),
     example=lambda: {})
 
 
@@ -68,7 +75,9 @@ numeric(
         (n_epochs * (3 + n_systems + 1), "the velocity is a state too (the Doppler and motion factors need it)"),
         ((n_epochs - 1) * (3 + 3 + n_systems + 1), "every epoch has a state, the last one too: N states, N - 1 motion factors"),
     ],
-    first_hint="Count the states of one epoch, [p, v, one clock bias per constellation, drift], and multiply by the epochs.",
+    idea=("§2: count the state of one epoch of the graph (what the motion, clock and Doppler "
+          "factors need), then count the epochs."),
+    gap=("n = N_epochs * (3 position + 3 velocity + __ clock biases + __ drift)."),
     example=lambda: dict(n_epochs=600, n_systems=2))
 
 
@@ -76,12 +85,14 @@ numeric(
     "12.cauchy_weight", "the Cauchy IRLS weight of a pseudorange factor",
     solve=lambda u, k: float(robust.Cauchy(k).weight(u)), rtol=1e-4,
     mistakes=lambda expected, u, k: [
-        (k / abs(u), "k/|u| is Huber's weight; Cauchy's falls faster: w(u) = 1 / (1 + (u/k)^2)"),
-        (1.0 / (1.0 + abs(u) / k), "square the ratio: w(u) = 1 / (1 + (u/k)^2)"),
-        (float(robust.Cauchy(k).rho(u)), "that is the cost rho(u); the IRLS weight is w(u) = rho'(u) / u"),
-        (float(robust.Cauchy(k).psi(u)), "that is the influence psi(u) = rho'(u); the weight divides it by u"),
+        (k / abs(u), "that is Huber's weight; Cauchy's falls faster"),
+        (1.0 / (1.0 + abs(u) / k), "the ratio u/k enters squared"),
+        (float(robust.Cauchy(k).rho(u)), "that is the cost rho(u), not the IRLS weight"),
+        (float(robust.Cauchy(k).psi(u)), "that is the influence psi(u), not the weight (notebook 07 relates the two)"),
     ],
-    first_hint="IRLS weight w(u) = psi(u) / u; for Cauchy rho(u) = k^2/2 log(1 + (u/k)^2).",
+    idea=("§7 and notebook 07: the IRLS weight is the influence divided by u; Cauchy's cost grows"
+          " like a logarithm."),
+    gap=("w(u) = psi(u) / u; for Cauchy w(u) = 1 / (1 + (u / __)^__)."),
     example=lambda: dict(u=10.0, k=2.3849))
 
 
@@ -96,4 +107,6 @@ choice(
         "sparse": "true, but which pattern? Think of which pairs of epochs share a factor",
         "triangular": "J^T J is symmetric: a triangular matrix is the Cholesky factor, not J^T J",
     },
-    first_hint="Entry (i, j) of J^T J is non-zero only if a factor touches both states i and j.")
+    idea=("§3: entry (i, j) of J^T J is non-zero only if a factor touches both states i and j. "
+          "Which pairs of epochs share a factor?"),
+    gap=("motion and clock factors link epoch k to k+1 only: blocks on the diagonal and __."))

@@ -15,7 +15,9 @@ numeric(
         (C_MPS * jump_ms * 1e-9, "that is c times a nanosecond: 1 ms = 1e-3 s"),
         (jump_ms * 1e-3 / C_MPS, "multiply the time by c, do not divide"),
     ],
-    first_hint="A clock error dt shows in every pseudorange as c * dt (metres); the jump is given in milliseconds.",
+    idea=("A receiver clock error shows in every pseudorange as a distance: the time error times "
+          "the speed of light. Mind the unit of the jump."),
+    gap=("delta rho = c * __ (the jump in seconds)."),
     example=lambda: dict(jump_ms=1.0))
 
 
@@ -23,11 +25,13 @@ numeric(
     "14.b1i_iono_factor", "the factor from the GPS L1 Klobuchar delay to BeiDou B1I",
     solve=lambda f_l1_mhz, f_b1i_mhz: (f_l1_mhz / f_b1i_mhz) ** 2, rtol=1e-6,
     mistakes=lambda expected, f_l1_mhz, f_b1i_mhz: [
-        ((f_b1i_mhz / f_l1_mhz) ** 2, "the delay grows at the lower frequency: (f_L1 / f_B1I)^2 is above 1"),
+        ((f_b1i_mhz / f_l1_mhz) ** 2, "upside down: the delay grows at the lower frequency, so the factor is above 1"),
         (f_l1_mhz / f_b1i_mhz, "the ionospheric delay scales with 1/f^2, not 1/f"),
         (f_b1i_mhz / f_l1_mhz, "the delay scales with 1/f^2 and grows at the lower frequency"),
     ],
-    first_hint="The first-order ionospheric delay is 40.3 TEC / f^2: take the ratio of the two delays.",
+    idea=("§2: the first-order ionospheric delay falls with the square of the carrier frequency; "
+          "the Klobuchar model gives it for GPS L1."),
+    gap=("I_B1I / I_L1 = (f___ / f___)^2."),
     example=lambda: dict(f_l1_mhz=1575.42, f_b1i_mhz=1561.098))
 
 
@@ -43,11 +47,14 @@ numeric(
     "14.gogps_sigma", "the goGPS pseudorange sigma of one signal",
     solve=lambda el_deg, cn0_dbhz, sigma0_m: _gogps(el_deg, cn0_dbhz, sigma0_m), unit="m", rtol=1e-4,
     mistakes=lambda expected, el_deg, cn0_dbhz, sigma0_m: [
-        (_gogps(el_deg, cn0_dbhz, sigma0_m, sqrt=False), "q is a variance factor: sigma = sigma0 sqrt(q)"),
-        (_gogps(el_deg, cn0_dbhz, sigma0_m, square_sin=False), "the elevation term of q is 1 / sin^2(el)"),
+        (_gogps(el_deg, cn0_dbhz, sigma0_m, sqrt=False), "q is a variance factor, not a sigma factor"),
+        (_gogps(el_deg, cn0_dbhz, sigma0_m, square_sin=False), "the elevation term of q is squared"),
         (_gogps(el_deg, cn0_dbhz, sigma0_m, radians=False), "sin() takes radians: convert the elevation from degrees"),
     ],
-    first_hint="Evaluate q(el, S) of the formula above with T = 50, F = 10, A = 30, a = 30, then sigma = sigma0 sqrt(q).",
+    idea=("§2 gives goGPS's weighting formula q(el, S): evaluate it for this signal, then "
+          "remember whether q is a variance or a sigma factor."),
+    gap=("sigma = sigma0 * __(q), with 1 / sin^2(el) and the C/N0 terms of the formula (T = 50, F"
+         " = 10, A = 30, a = 30)."),
     example=lambda: dict(el_deg=45.0, cn0_dbhz=30.0, sigma0_m=1.0))
 
 
@@ -59,4 +66,5 @@ choice(
         "sliding window": "the newest state of each window only sees the past: a filter as well",
         "wls": "WLS uses one epoch at a time and no motion model",
     },
-    first_hint="Batch FGO is a smoother: compare a smoother with a smoother, built on the same models.")
+    idea=("Batch FGO is a smoother: compare a smoother with a smoother, built on the same models."),
+    gap=("the EKF's smoothed counterpart is the __ smoother."))

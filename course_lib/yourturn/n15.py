@@ -16,12 +16,14 @@ numeric("15.depth_resolution", "depth change for one pixel of disparity",
         unit="m", rtol=1e-3,
         mistakes=lambda expected, focal_px, baseline_m, depth_m, disparity_step_px=1.0: [
             (depth_m / (focal_px * baseline_m) * disparity_step_px,
-             "the depth error grows with the square of the depth: dZ = Z^2 / (f b) dd."),
+             "the depth error grows with the square of the depth."),
             (focal_px * baseline_m / depth_m ** 2 * disparity_step_px,
-             "dZ = Z^2 / (f b) dd: f b goes in the denominator (differentiate Z = f b / d)."),
+             "upside down: f b goes in the denominator."),
             (expected / 1000, "the baseline must be in metres, not millimetres."),
         ],
-        first_hint="Differentiate Z = f b / d with respect to d and write the result with Z instead of d.",
+        idea=("§2: how much does the depth change for one pixel of disparity? Differentiate the "
+              "stereo depth formula of §1 and write the result with the depth."),
+        gap=("dZ/dd = -f b / d^2 = -Z^__ / (__): multiply by the disparity step."),
         example=lambda: dict(focal_px=700.0, baseline_m=0.12, depth_m=10.0))
 
 
@@ -36,15 +38,17 @@ numeric("15.normalize", "normalized image coordinates (x, y) of a pixel",
         rtol=1e-6, atol=1e-9,
         mistakes=lambda expected, uv_px, K: [
             (np.asarray(uv_px, float) / np.diag(np.asarray(K, float))[:2],
-             "subtract the principal point before dividing: x = (u - du) / fu."),
+             "subtract the principal point before dividing."),
             ((np.asarray(uv_px, float) - np.asarray(K, float)[:2, 2]) * np.diag(np.asarray(K, float))[:2],
-             "divide by the focal lengths, do not multiply: [x, y, 1] = K^-1 [u, v, 1]."),
+             "divide by the focal lengths, do not multiply."),
             ((np.asarray(uv_px, float) - np.asarray(K, float)[:2, 2]) / np.diag(np.asarray(K, float))[1::-1],
              "fu and fv are swapped: x uses fu, y uses fv."),
             ((np.asarray(K, float) @ np.append(np.asarray(uv_px, float), 1.0))[:2],
-             "that is K [u, v, 1]: normalizing uses the inverse, K^-1 [u, v, 1]."),
+             "that is K applied to the pixel: normalizing undoes K."),
         ],
-        first_hint="Invert [u, v, 1] = K [x, y, 1] by hand: two divisions and two subtractions.",
+        idea=("§3: normalized coordinates undo the intrinsic matrix K: remove the principal point"
+              " and the focal lengths, axis by axis."),
+        gap=("x = (u - __) / fu, y = (v - dv) / __."),
         example=lambda: dict(uv_px=np.array([100.0, 50.0]), K=np.array([[500.0, 0, 320.0], [0, 498.0, 240.0],
                                                                          [0, 0, 1.0]])))
 
@@ -55,14 +59,16 @@ def _radial(xy, k):
     return 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
 
 
-numeric("15.radial_factor", "radial distortion factor 1 + k1 r^2 + k2 r^4 + k3 r^6",
+numeric("15.radial_factor", "radial distortion factor",
         solve=lambda xy, k: _radial(np.asarray(xy, float), k),
         rtol=1e-9,
         mistakes=lambda expected, xy, k: [
             (1 + k[0] * float(np.linalg.norm(xy)) + k[1] * float(np.linalg.norm(xy)) ** 2
              + k[2] * float(np.linalg.norm(xy)) ** 3, "the powers are of r^2 (r^2, r^4, r^6), not of r."),
-            (expected - 1, "the factor starts with 1: 1 + k1 r^2 + k2 r^4 + k3 r^6."),
+            (expected - 1, "the factor starts with 1."),
             (1 + k[0] * float(np.dot(xy, xy)), "keep the k2 r^4 and k3 r^6 terms too."),
         ],
-        first_hint="r^2 = x^2 + y^2 of the normalized point; then r^4 = (r^2)^2 and r^6 = (r^2)^3.",
+        idea=("§4: the radial factor is a polynomial in the squared distance r^2 of the "
+              "normalized point from the centre."),
+        gap=("1 + k1 r^2 + k2 r^__ + k3 r^__, with r^2 = x^2 + y^2."),
         example=lambda: dict(xy=np.array([0.56, 0.3213]), k=(-0.28, 0.07, 0.01)))

@@ -36,8 +36,11 @@ def _dd_mistakes(expected, phase_rover_cyc, phase_base_cyc, ref, wavelength_m):
 
 numeric("16.dd_phase", "double differences of the carrier phases [m]",
         solve=_dd_m, unit="m", rtol=0.0, atol=1e-4, mistakes=_dd_mistakes,
-        first_hint="Single differences rover - base per satellite (times the wavelength), then subtract the "
-                   "reference satellite's single difference from each of the others.",
+        idea=("§2: differences between receivers remove the satellite clock; differences between "
+              "satellites then remove the receiver clocks. Phases are in cycles, the answer in "
+              "metres."),
+        gap=("DD_i = lambda [(phi_r - phi_b)_i - (phi_r - phi_b)___] for every satellite i other "
+             "than ref."),
         example=_dd_example)
 
 
@@ -58,16 +61,19 @@ def _gauss_mistakes(expected, Q):
     mu11 = np.round(Q[0, 1] / Q[0, 0])
     Z11 = np.array([[1.0, -mu11], [0.0, 1.0]])
     Z = np.array([[1.0, 0.0], [-mu, 1.0]])
-    return [(Zr.T @ Q @ Zr, "mu must be an integer (round q12 / q22): only an integer Z keeps integer ambiguities "
+    return [(Zr.T @ Q @ Zr, "mu must be an integer: only an integer Z keeps integer ambiguities "
                             "integer. Without rounding this is the conditional (real-valued) decorrelation."),
             (Zp.T @ Q @ Zp, "the sign of the transformation: z_1 = a_1 - mu a_2 removes the correlation, + adds to it."),
-            (Z @ Q @ Z.T, "Q_z = Z^T Q Z (z = Z^T a); you have Z Q Z^T, the transpose of the transformation."),
+            (Z @ Q @ Z.T, "you applied the transformation the other way round (its transpose)."),
             (Z11.T @ Q @ Z11, "divide by q22, the variance of the ambiguity you subtract (a_2), not by q11.")]
 
 
-numeric("16.gauss_step", "covariance after one integer Gauss transformation, Q_z = Z^T Q Z [cycles^2]",
+numeric("16.gauss_step", "covariance after one integer Gauss transformation [cycles^2]",
         solve=_gauss_z, unit="cycles^2", rtol=1e-9, atol=1e-12, mistakes=_gauss_mistakes,
-        first_hint="mu = round(q12 / q22); Z = [[1, 0], [-mu, 1]] (z_1 = a_1 - mu a_2, z_2 = a_2); Q_z = Z^T Q Z.",
+        idea=("§4: one integer Gauss transformation removes most of the correlation between two "
+              "ambiguities with an integer multiple of one subtracted from the other; the "
+              "covariance transforms with it."),
+        gap=("mu = round(q12 / __); Z = [[1, 0], [-mu, 1]]; Q_z = Z^T Q __."),
         example=lambda: dict(Q=np.array([[4.0, 7.4], [7.4, 14.0]])))
 
 
@@ -79,17 +85,19 @@ def _fixed(x_float, Q_xa, Q_a, a_float, a_fixed):
 def _fixed_mistakes(expected, x_float, Q_xa, Q_a, a_float, a_fixed):
     x, Qxa, Qa = (np.asarray(v, float) for v in (x_float, Q_xa, Q_a))
     d = np.asarray(a_float, float) - np.asarray(a_fixed, float)
-    return [(x + Qxa @ np.linalg.solve(Qa, d), "the correction moves x the way the ambiguities move: "
-                                               "x - Q_xa Q_a^-1 (a_float - a_fixed); check the sign."),
+    return [(x + Qxa @ np.linalg.solve(Qa, d), "the sign of the correction is wrong: "
+                                               "check which way fixing moves the ambiguities."),
             (x - Qxa @ (Qa @ d), "use the inverse of Q_a (solve Q_a y = a_float - a_fixed), not Q_a itself."),
-            (x - Qxa @ d, "the gain is Q_xa Q_a^-1: the cross-covariance alone ignores how well the ambiguities "
+            (x - Qxa @ d, "the cross-covariance alone ignores how well the ambiguities "
                           "were known."),
             (x, "the fixed solution differs from the float one: condition x on the integers.")]
 
 
 numeric("16.fixed_solution", "position conditioned on the fixed integers [m]",
         solve=_fixed, unit="m", rtol=0.0, atol=1e-6, mistakes=_fixed_mistakes,
-        first_hint="x_fixed = x_float - Q_xa Q_a^-1 (a_float - a_fixed), the Gaussian conditional mean.",
+        idea=("§7: fixing the ambiguities conditions the position on them: the Gaussian "
+              "conditional mean, through the cross-covariance of position and ambiguities."),
+        gap=("x_fixed = x_float - Q_xa __ (a_float - a_fixed)."),
         example=lambda: dict(x_float=np.array([0.31, -0.12, 0.45]),
                              Q_xa=np.array([[0.02, 0.01], [-0.01, 0.015], [0.03, 0.02]]),
                              Q_a=np.array([[0.09, 0.04], [0.04, 0.07]]), a_float=np.array([3.3, -1.8]),
