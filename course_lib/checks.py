@@ -486,20 +486,36 @@ def renderings(value: float) -> set[str]:
     return out
 
 
-_BEFORE = r"(?<![\d.\-eE])"   # not inside a longer number, nor behind a minus sign
-_AFTER = r"(?![\d]|\.\d|[eE][+\-]?\d)"  # nor the start of a longer number, a version "4.6.7", a mantissa
-
-
 def _digits(s: str) -> int:
     return len(s.lstrip("-").split("e")[0].split("E")[0].replace(".", "").lstrip("0"))
 
 
+_TOKEN = re.compile(r"-?\d+(?:\.\d+)*\.?(?:[eE][+\-]?\d+)?")
+
+
+@functools.lru_cache(maxsize=8)
+def _tokens(text: str) -> frozenset:
+    """Every number written in `text`, whole: "-5.58", "6.8e+01"; not the parts of a version "4.6.7"."""
+    out = set()
+    for t in set(_TOKEN.findall(text)):
+        mantissa, sep, exponent = _split_exp(t)
+        mantissa = mantissa.rstrip(".")
+        if mantissa.count(".") <= 1:
+            out.add(mantissa + sep + exponent)
+    return frozenset(out)
+
+
+def _split_exp(t: str) -> tuple[str, str, str]:
+    for sep in ("e", "E"):
+        if sep in t:
+            mantissa, exponent = t.split(sep, 1)
+            return mantissa, sep, exponent
+    return t, "", ""
+
+
 @functools.lru_cache(maxsize=4096)
-def _value_regex(v: float, min_digits: int = 0) -> re.Pattern:
-    alts = sorted((s for s in renderings(v) if _digits(s) >= min_digits), key=len, reverse=True)
-    return re.compile(_BEFORE + "(?:" + "|".join(re.escape(s) for s in alts) + ")" + _AFTER)
-
-
+def _forms(v: float, min_digits: int = 0) -> frozenset:
+    return frozenset(s for s in renderings(v) if _digits(s) >= min_digits)
 
 
 def find_values(text: str, values: Any, *, given: Any = None, matrices: Sequence[Any] = (),
@@ -510,9 +526,9 @@ def find_values(text: str, values: Any, *, given: Any = None, matrices: Sequence
     the renderings with fewer significant digits (for a large text where a short number occurs by chance).
 
     The student's own answer echoed back (``given``, as :func:`fmt` writes it) is not a leak. A
-    number counts only where it stands on its own (not inside a longer number, nor behind a minus
-    sign), so "10.047", "0.0471" and the student's own "-0.047" do not show 0.047, but "0.05" and
-    "4.70e-02" do (rounded, or cut, to fewer digits).
+    number counts only where it stands on its own, whole (not inside a longer number, nor behind a
+    minus sign), so "10.047", "0.0471" and the student's own "-0.047" do not show 0.047, but "0.05"
+    and "4.70e-02" do (rounded, or cut, to fewer digits).
     """
     if given is not None:
         try:
@@ -520,24 +536,27 @@ def find_values(text: str, values: Any, *, given: Any = None, matrices: Sequence
                 text = re.sub(r"(?<![\d.])" + re.escape(fmt(given, digits)) + r"(?![\d])", "<given>", text)
         except (TypeError, ValueError):
             pass
+    tokens = _tokens(text)
     found = []
     try:
         flat = np.asarray(values, dtype=float).ravel()
     except (TypeError, ValueError):
         flat = np.array([])
     for v in flat:
-        if not np.isfinite(v) or v == 0 or not any(_digits(s) >= min_digits for s in renderings(v)):
+        if not np.isfinite(v) or v == 0:
             continue
-        m = _value_regex(float(v), min_digits).search(text)
-        if m:
-            found.append(m.group(0))
+        hit = tokens & _forms(float(v), min_digits)
+        if hit:
+            found.append(max(hit, key=len))
     for mat in matrices:
         entries = np.asarray(mat, dtype=float).ravel()
-        parts = []
-        for v in entries:
-            alts = {f"{v:g}", f"{v:.1f}", f"{v:.0f}.", repr(float(v))} | (renderings(v) if v else set())
-            parts.append("(?:" + "|".join(re.escape(s) for s in sorted(alts, key=len, reverse=True)) + r")\d*")
-        m = re.search(_BEFORE + r"[\s,;\[\]()]+".join(parts), text)
+        alts_of = [{f"{v:g}", f"{v:.1f}", f"{v:.0f}.", repr(float(v))} | (set(renderings(v)) if v else set())
+                   for v in entries]
+        if not tokens & {a.rstrip(".") for a in alts_of[0]}:
+            continue                          # its first entry is nowhere: no need for the slow search
+        parts = ["(?:" + "|".join(re.escape(s) for s in sorted(alts, key=len, reverse=True)) + r")\d*"
+                 for alts in alts_of]
+        m = re.search(r"(?<![\d.\-eE])" + r"[\s,;\[\]()]+".join(parts), text)
         if m:
             found.append(m.group(0))
     return found

@@ -193,7 +193,7 @@ def key_hits(target: Path, values, matrices) -> list[tuple[str, str]]:
     for name, text in _texts(target):
         about = _about_assignment(name, text)
         hits = checks.find_values(text, long, matrices=matrices, min_digits=0 if about else 5)
-        hits += [h for v in values if _short(v) for h in _stated(text, v)]
+        hits += [h for v in values if _short(v) and checks.find_values(text, [v]) for h in _stated(text, v)]
         found += [(name, h) for h in hits]
     return found
 
