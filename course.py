@@ -9,6 +9,7 @@
 
     python3 course.py grade ...   instructors: grade an assignment with nbgrader (README, "For instructors");
                                   `grade lab` opens the instructor's JupyterLab (formgrader)
+    python3 course.py hub ...     instructors: the whole course on one JupyterHub (README, "A course on a hub")
 
 Extra arguments after `test` go to pytest (e.g. `python3 course.py test tests/test_optim.py -x`).
 """
@@ -161,6 +162,15 @@ def grade(args: list[str]) -> int:
     return subprocess.call([str(py), str(ROOT / "tools" / "grade.py"), *args], cwd=ROOT)
 
 
+def hub(args: list[str]) -> int:
+    """A course on one JupyterHub (tools/hub.py): the hub from a class list; release, collect, feedback."""
+    py = setup()
+    try:
+        return subprocess.call([str(py), str(ROOT / "tools" / "hub.py"), *args], cwd=ROOT)
+    except KeyboardInterrupt:  # tools/hub.py stops the hub and every server itself
+        return 130
+
+
 def site(args: list[str]) -> int:
     """The static course site from the notebooks' stored outputs (tools/build_site.py)."""
     py = setup("environment-dev.txt")
@@ -168,7 +178,7 @@ def site(args: list[str]) -> int:
 
 
 def main(argv: list[str]) -> int:
-    commands = {"lab": lab, "test": test, "grade": grade, "data": data, "site": site}
+    commands = {"lab": lab, "test": test, "grade": grade, "data": data, "site": site, "hub": hub}
     if not argv or argv[0] not in (*commands, "setup"):
         print(__doc__)
         return 2
