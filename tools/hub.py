@@ -198,18 +198,19 @@ def _chp_version(dirs: HubDirs) -> str:
 
 
 # ------------------------------------------------------------------------------------------- edition
-def build_student_edition(dest: Path) -> Path:
+def build_student_edition(root: Path, dest: Path) -> Path:
     """The student edition every student's home starts from (the one place the hub gets it)."""
     try:
-        import edition  # tools/edition.py: the student edition, when the kit has it
+        import edition  # tools/edition.py: `course.py edition DIR`, when the kit has it
     except ImportError:
         edition = None
     if edition is not None and hasattr(edition, "build"):
-        return edition.build(dest)
+        edition.build(dest, root=root)
+        return dest
     # Without it: the lecture notebooks and the released exercises (no solutions, no answer keys).
     dest.mkdir(parents=True, exist_ok=True)
     for folder in ("notebooks", "exercises"):
-        shutil.copytree(ROOT / folder, dest / folder, dirs_exist_ok=True,
+        shutil.copytree(root / folder, dest / folder, dirs_exist_ok=True,
                         ignore=shutil.ignore_patterns(".ipynb_checkpoints", "__pycache__"))
     return dest
 
@@ -316,7 +317,7 @@ def prepare(dirs: HubDirs, members: list[Member], *, port: int, ip: str = "127.0
 
     # The student edition, once, then a copy in each new student's home (existing homes keep their work).
     if not dirs.edition.exists():
-        build_student_edition(dirs.edition)
+        build_student_edition(dirs.root, dirs.edition)
     for user, rec in users.items():
         if rec["role"] != "student":
             continue

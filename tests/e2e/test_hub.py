@@ -212,9 +212,10 @@ def _student_cannot_reach_others(course_hub: HubServer, sessions) -> None:
     for path in ("formgrader", "formgrader/api/assignments"):
         r = context.request.get(f"{course_hub.url}/user/ada/{path}")
         assert r.status == 404, f"ada's /{path}: {r.status} (the formgrader is for instructors only)"
-    for path in ("api/contents/../ben", "files/../../exchange", "api/contents/%2E%2E/%2E%2E"):
-        r = context.request.get(f"{course_hub.url}/user/ada/{path}")
-        assert r.status in (400, 403, 404), f"ada's /{path} answered {r.status}"
+    for path in ("api/contents/..%2Fben", "api/contents/..%2F..%2Fexchange", "files/..%2Fben%2Fexercises",
+                 f"files/..%2F..%2Fexchange%2F{COURSE_ID}%2Finbound"):
+        r = context.request.get(f"{course_hub.url}/user/ada/{path}", max_redirects=0)
+        assert r.status in (403, 404), f"ada's /{path} answered {r.status}"
     # The filesystem, as ada's server runs: her uid, no group.
     inbound = course_hub.root / ".hub" / "exchange" / COURSE_ID / "inbound"
     ben_submission = next(inbound.glob(f"ben+{A}+*"))
