@@ -9,7 +9,7 @@
 
     python3 course.py grade ...   instructors: grade an assignment with nbgrader (README, "For instructors");
                                   `grade lab` opens the instructor's JupyterLab (formgrader)
-    python3 course.py hub ...     instructors: the whole course on one JupyterHub (README, "A course on a hub")
+    python3 course.py hub ...     instructors: the whole course on one JupyterHub (README, "a course on a hub")
 
 Extra arguments after `test` go to pytest (e.g. `python3 course.py test tests/test_optim.py -x`).
 """

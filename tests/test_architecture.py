@@ -351,11 +351,12 @@ def _pinned_lines(path: Path) -> list[str]:
 
 
 def test_environment_pins_every_direct_dependency_exactly():
-    files = [p for p in (ROOT / "environment.txt", ROOT / "environment-dev.txt") if p.exists()]
+    files = [p for p in (ROOT / "environment.txt", ROOT / "environment-dev.txt", ROOT / "environment-hub.txt")
+             if p.exists()]
     names = set()
     for f in files:
         for ln in _pinned_lines(f):
-            if ln in ("-e .", "-r environment.txt"):
+            if ln.split("#")[0].strip() in ("-e .", "-r environment.txt", "-r environment-hub.txt"):
                 continue
             ln = ln.split("#")[0].strip()
             assert re.match(r"^[A-Za-z0-9_.\-\[\]]+==[0-9][^\s;]*(\s*;.*)?$", ln), f"{f.name}: not pinned with ==: {ln}"

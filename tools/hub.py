@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""A whole course on one JupyterHub, from the kit's own files (README.md, "A course on a hub").
+"""A whole course on one JupyterHub, from the kit's own files (README.md, "For instructors: a course on a hub").
 
     python3 course.py hub [--class-list FILE] [--port N]      start the hub (Ctrl-C stops it and every server)
     python3 course.py hub release  assignment2 [--due TIME]   regenerate exercises/, release it to the exchange
@@ -247,19 +247,29 @@ def _launcher(venv_bin: Path, dirs: HubDirs) -> list[str]:
     Where the environment's Python sits below a folder closed to other users (say a pyenv in /root),
     bubblewrap shows that folder as an empty one holding only the Python, so the student's uid can run
     it while the rest of the folder stays hidden."""
-    masks = []
-    for needed in (Path(sys.base_prefix), Path(sys.prefix), dirs.home):
+    import course_lib
+
+    hidden, shown = {}, {}  # folders shown empty, then what is put back inside them (ordered, once each)
+    for needed in (Path(sys.base_prefix), Path(sys.prefix), Path(course_lib.__file__).parent, dirs.home):
         blocked = _unreachable(needed)
         if blocked is None:
             continue
-        if needed == dirs.home or shutil.which("bwrap") is None:
+        if needed == dirs.home:
+            raise HubError(f"students' servers run as unprivileged users and cannot reach their homes in {needed}: "
+                           f"{blocked} is closed to other users: keep the course under a folder others may pass "
+                           f"(such as /srv or /opt), or chmod o+x {blocked}")
+        if shutil.which("bwrap") is None:
             raise HubError(f"students' servers run as unprivileged users and cannot reach {needed}: {blocked} is "
                            "closed to other users. Install bubblewrap (`apt-get install bubblewrap`), which opens "
                            f"only {needed}, or keep the course and its Python under folders others may pass "
                            f"(chmod o+x {blocked})")
-        masks += ["--tmpfs", str(blocked), "--ro-bind", str(needed.resolve()), str(needed.resolve())]
+        hidden[blocked] = None
+        shown[needed.resolve()] = None
+    if not hidden:
+        return []
+    masks = [a for b in hidden for a in ("--tmpfs", str(b))] + [a for p in shown for a in ("--ro-bind", str(p), str(p))]
     # Its own process namespace: when the server stops (or the hub dies) nothing it started lives on.
-    return ["bwrap", "--dev-bind", "/", "/", *masks, "--unshare-pid", "--die-with-parent"] if masks else []
+    return ["bwrap", "--dev-bind", "/", "/", *masks, "--unshare-pid", "--die-with-parent"]
 
 
 def _chown_tree(path: Path, uid: int) -> None:
@@ -310,7 +320,8 @@ def prepare(dirs: HubDirs, members: list[Member], *, port: int, ip: str = "127.0
         users[m.username] = rec
     _private_write(dirs.users_file, json.dumps({"users": users}, indent=1, sort_keys=True) + "\n")
     if new_passwords:
-        old = dirs.passwords_file.read_text(encoding="utf-8") if dirs.passwords_file.exists() else "username,role,password\n"
+        old = (dirs.passwords_file.read_text(encoding="utf-8") if dirs.passwords_file.exists()
+               else "username,role,password\n")
         _private_write(dirs.passwords_file, old + "".join(f"{u},{r},{p}\n" for u, r, p in new_passwords))
         print(f"hub: {len(new_passwords)} new password(s) written to {dirs.passwords_file} (hand them out; only their "
               "hashes are kept anywhere else)", flush=True)
@@ -343,7 +354,8 @@ def prepare(dirs: HubDirs, members: list[Member], *, port: int, ip: str = "127.0
         for p in [d, *d.rglob("*")]:
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
 
-    settings = {"ip": ip, "port": port, "hub_port": _free_port(ip), "proxy_api_port": _free_port(ip), "root": str(dirs.root), "venv_bin": str(venv_bin), "isolate": isolate, "launcher": launcher,
+    settings = {"ip": ip, "port": port, "hub_port": _free_port(ip), "proxy_api_port": _free_port(ip),
+                "root": str(dirs.root), "venv_bin": str(venv_bin), "isolate": isolate, "launcher": launcher,
                 "users_file": str(dirs.users_file), "state": str(dirs.state), "chp": str(dirs.chp),
                 "config": {r: str(dirs.config(r)) for r in ROLES}, "course_id": course_id,
                 "exchange": str(dirs.exchange)}
@@ -352,9 +364,9 @@ def prepare(dirs: HubDirs, members: list[Member], *, port: int, ip: str = "127.0
 
 
 def _course_id(root: Path) -> str:
-    from grade import _config
+    from grade import nbgrader_api
 
-    return str(_config(root).CourseDirectory.course_id)
+    return str(nbgrader_api(root)[1].course_id)
 
 
 # ------------------------------------------------------------------------------------------- serve
@@ -415,29 +427,29 @@ def _die_with_parent() -> None:
 
 
 # ------------------------------------------------------------------------------------------- exchange
-def _exchange_app(root: Path, app_class, assignment: str, **extra):
-    """An nbgrader exchange app on the course's config, with the hub's exchange root."""
-    from grade import _config
+def _exchange_api(root: Path):
+    """nbgrader's API (the formgrader's) on the course, with the hub's exchange."""
+    from grade import nbgrader_api
 
-    config = _config(root)
-    config.Exchange.root = str(HubDirs(root).exchange)
-    config.CourseDirectory.assignment_id = assignment
-    for k, v in extra.items():
-        setattr(config.CourseDirectory if k == "student_id" else config.Exchange, k, v)
-    from nbgrader.coursedir import CourseDirectory
-
-    coursedir = CourseDirectory(config=config)
-    app = app_class(coursedir=coursedir, config=config)
-    return app
+    api, coursedir = nbgrader_api(root)
+    api.config.Exchange.root = str(HubDirs(root).exchange)
+    api.config.ExchangeReleaseAssignment.force = True  # a release replaces the previous one
+    api.config.ExchangeCollect.check_owner = False     # `collect` checks the owners itself (uid -> student)
+    return api, coursedir
 
 
-def _run_exchange(app) -> None:
-    from nbgrader.exchange import ExchangeError
+def _done(result: dict | None, what: str) -> None:
+    """Raise with nbgrader's last error line unless the API call `result` succeeded."""
+    if result and result.get("success"):
+        return
+    text = ((result or {}).get("log") or "") + "\n" + ((result or {}).get("error") or "")
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    raise HubError(f"nbgrader's {what} failed: {lines[-1] if lines else 'no reason given'}")
 
-    try:
-        app.start()
-    except ExchangeError as exc:
-        raise HubError(f"nbgrader's exchange: {exc}") from None
+
+def _save_json(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1, sort_keys=True, ensure_ascii=False) + "\n", encoding="utf-8")
 
 
 def _parse_time(text: str) -> dt.datetime:
@@ -452,7 +464,6 @@ def _parse_time(text: str) -> dt.datetime:
 def release(root: Path, assignment: str, due: str | None = None) -> int:
     """The kit's release (exercises/ regenerated, the gradebook's copy of the tests), then the exchange's."""
     import grade
-    from nbgrader.exchange.default import ExchangeReleaseAssignment
 
     rc = grade.release(root, assignment)
     if rc:
@@ -466,7 +477,8 @@ def release(root: Path, assignment: str, due: str | None = None) -> int:
             gb.update_or_create_assignment(assignment, duedate=when)
         print(f"hub: {assignment} is due {when:%Y-%m-%d %H:%M} UTC (later submissions are marked late)")
     protect_instructor_files(root)
-    _run_exchange(_exchange_app(root, ExchangeReleaseAssignment, assignment, force=True))
+    api, _ = _exchange_api(root)
+    _done(api.release_assignment(assignment), f"release of {assignment} to the exchange")
     print(f"hub: {assignment} released to the exchange: students see it under Assignments -> Released")
     return 0
 
@@ -486,7 +498,6 @@ def collect(root: Path, assignment: str) -> int:
     A submission filed under another student's name (its owner's uid says who wrote it) is refused."""
     import grade
     from nbgrader.api import Gradebook, MissingEntry
-    from nbgrader.exchange.default import ExchangeCollect
 
     dirs = HubDirs(root)
     users = _load_json(dirs.users_file).get("users", {})
@@ -512,16 +523,16 @@ def collect(root: Path, assignment: str) -> int:
     for p in refused:
         quarantine.mkdir(parents=True, exist_ok=True)
         shutil.move(str(p), quarantine / p.name)
+    api, coursedir = _exchange_api(root)
     if by_student:
-        _run_exchange(_exchange_app(root, ExchangeCollect, assignment, update=True, check_owner=False))
-    _, coursedir = grade.nbgrader_api(root)
+        _done(api.collect(assignment, update=True), f"collect of {assignment} from the exchange")
     with Gradebook(coursedir.db_url, coursedir.course_id) as gb:
         try:
             due = gb.find_assignment(assignment).duedate
         except MissingEntry:
             raise HubError(f"{assignment} is not in the gradebook: run `course.py hub release {assignment}` first") from None
-    manifest_path = grade._records(root, grade.MANIFEST_NAME, assignment)
-    manifest = grade._load(manifest_path)
+    manifest_path = root / "autograded" / grade.MANIFEST_NAME.format(assignment=assignment)  # what `export` reads
+    manifest = _load_json(manifest_path)
     students = [u for u, r in users.items() if r["role"] == "student"]
     for sid in sorted(set(students) | set(by_student)):
         subs = sorted(by_student.get(sid, []))
@@ -546,7 +557,7 @@ def collect(root: Path, assignment: str) -> int:
                                       f"due time ({due:%Y-%m-%d %H:%M} UTC)")
         manifest[sid] = entry
         print(f"hub: {sid}: {entry['problem'] or 'collected'}" + "".join(f"; {n}" for n in entry["notes"]))
-    grade._save(manifest_path, manifest)
+    _save_json(manifest_path, manifest)
     protect_instructor_files(root)
     n = sum(1 for s in students if by_student.get(s))
     print(f"hub: {n} of {len(students)} student(s) submitted {assignment}"
@@ -564,23 +575,24 @@ def _span(delta: dt.timedelta) -> str:
 
 
 def generate_feedback(root: Path, assignment: str) -> int:
-    """The feedback HTML of every graded submission (the kit's grading step)."""
+    """The feedback HTML of every graded submission (the kit's grading step, where it has one)."""
     import grade
 
     if hasattr(grade, "feedback"):
         return grade.feedback(root, assignment)
-    return grade._nbgrader(root, "generate_feedback", assignment, "--force")
+    api, _ = _exchange_api(root)
+    _done(api.generate_feedback(assignment, force=True), f"feedback of {assignment}")
+    return 0
 
 
 def feedback(root: Path, assignment: str) -> int:
     """Feedback for every graded submission, then released to the exchange for students to fetch."""
-    from nbgrader.exchange.default import ExchangeReleaseFeedback
-
     rc = generate_feedback(root, assignment)
     if rc:
         return rc
     protect_instructor_files(root)
-    _run_exchange(_exchange_app(root, ExchangeReleaseFeedback, assignment))
+    api, _ = _exchange_api(root)
+    _done(api.release_feedback(assignment), f"release of the feedback of {assignment}")
     n = len(list((root / "feedback").glob(f"*/{assignment}/*.html")))
     print(f"hub: feedback of {n} submission(s) released: students fetch it under Assignments -> Submitted")
     return 0

@@ -1,7 +1,8 @@
 """JupyterHub configuration of a course on one machine (`python3 course.py hub`; see tools/hub.py).
 
 Everything comes from the settings that tools/hub.py wrote (COURSE_HUB_SETTINGS). A real deployment
-keeps the kit and swaps only `authenticator_class` and `spawner_class` here (README, "A course on a hub").
+keeps the kit and swaps only `authenticator_class` and `spawner_class` here (README, "For instructors:
+a course on a hub").
 """
 import json
 import os

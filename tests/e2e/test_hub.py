@@ -1,4 +1,4 @@
-"""A whole course on a real local hub (`course.py hub`, README "A course on a hub"), in the browser.
+"""A whole course on a real local hub (`course.py hub`, README "For instructors: a course on a hub"), in the browser.
 
 Three students and one instructor log in. Each student fetches Assignment 2 from the Assignments
 tab, answers it (right, half right, blank) and submits; a fourth student never submits. The
@@ -114,17 +114,12 @@ def _api(context, page, username: str, method: str, path: str, body=None):
 
 
 def _feedback_marks(text: str) -> dict[str, float]:
-    """Marks per part as the feedback page shows them (its table of contents: 'Test cell (Score: 10.0 / 10.0)')."""
+    """Marks per part as the feedback page shows them (its table of contents: 'Test cell (Score: 10.0 / 10.0)'),
+    named as the CSV names them (grade id q1_2 -> Q1(2))."""
     marks = {}
     for gid, score in re.findall(r'href="#(q\d+_\d+)"[^>]*>[^<]*</a>\s*\(Score:\s*([\d.]+)\s*/', text):
-        marks[hub_label(gid)] = float(score)
+        marks[re.sub(r"q(\d+)_(\d+)", r"Q\1(\2)", gid)] = float(score)
     return marks
-
-
-def hub_label(grade_id: str) -> str:
-    import grade
-
-    return grade._label(grade_id)
 
 
 # --- the class, end to end ----------------------------------------------------------------------
@@ -260,7 +255,7 @@ def test_collect_gives_every_student_a_row(tmp_path, capsys):
     dirs = hub.HubDirs(root)
     students = {"ada": 61000, "ben": 61001, "cai": 61002, "dan": 61003}
     dirs.state.mkdir(parents=True)
-    hub._private_write(dirs.users_file, json.dumps({"users": {
+    dirs.users_file.write_text(json.dumps({"users": {
         **{u: {"role": "student", "uid": uid, "name": u.title()} for u, uid in students.items()},
         "ines": {"role": "instructor", "uid": 0, "name": "Ines"}}}))
     due = dt.datetime(2027, 1, 15, 12, 0, tzinfo=dt.timezone.utc)
