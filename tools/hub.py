@@ -590,6 +590,13 @@ def feedback(root: Path, assignment: str) -> int:
     rc = generate_feedback(root, assignment)
     if rc:
         return rc
+    # nbgrader's exchange files each feedback under a hash of the submission's secret, and dates it with
+    # the submission's time: both come with the submission (feedback written by the kit may lack them).
+    for folder in sorted((root / "feedback").glob(f"*/{assignment}")):
+        for name in ("timestamp.txt", "submission_secret.txt"):
+            src = root / "submitted" / folder.parent.name / assignment / name
+            if not (folder / name).exists() and src.exists():
+                shutil.copyfile(src, folder / name)
     protect_instructor_files(root)
     api, _ = _exchange_api(root)
     _done(api.release_feedback(assignment), f"release of the feedback of {assignment}")

@@ -1,6 +1,6 @@
 """The hub's authenticator and spawner for a course on one machine (used by tools/hub_config.py).
 
-A real deployment replaces both in its own JupyterHub configuration (README, "A course on a hub"):
+A real deployment replaces both in its own JupyterHub configuration (README, "For instructors: a course on a hub"):
 the kit needs from a spawner only what these set, namely the student edition in the user's home,
 the environment's `jupyterhub-singleuser`, and JUPYTER_CONFIG_PATH pointing at the role's config
 (the exchange, and for students the lab without instructor tools).

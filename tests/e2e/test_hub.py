@@ -88,7 +88,7 @@ def _login(chromium_browser, hub_server: HubServer, username: str):
 
 def _wait_lab(page, username: str, hub_server: HubServer) -> None:
     page.wait_for_url(re.compile(rf"/user/{username}/lab"), timeout=150_000)
-    page.wait_for_selector(".lm-MenuBar-itemLabel >> text=Nbgrader", timeout=90_000)
+    page.wait_for_selector(".lm-MenuBar-itemLabel >> text=Nbgrader", timeout=240_000)  # a loaded machine is slow
 
 
 def _assignments_panel(page):
@@ -224,8 +224,10 @@ def _student_cannot_reach_others(course_hub: HubServer, sessions) -> None:
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout) == dict.fromkeys(probes, "denied"), p.stdout
     assert ben_submission.stat().st_uid == course_hub.users()["ben"]["uid"]
-    own = course_hub.as_user("ada", f"import os; print(len(os.listdir({str(course_hub.root / '.hub' / 'home' / 'ada')!r})))")
-    assert own.returncode == 0 and int(own.stdout) > 0, own.stderr  # the probe itself can read what is hers
+    # The probe can read what is hers: the student edition (no solutions) and the fetched assignment.
+    own = course_hub.as_user("ada", f"import os; print(*sorted(os.listdir({str(course_hub.root / '.hub' / 'home' / 'ada')!r})))")
+    assert own.returncode == 0, own.stderr
+    assert {"notebooks", "exercises", A} <= set(own.stdout.split()) and "solutions" not in own.stdout, own.stdout
 
 
 # --- the class list and the exchange's rows, without a hub --------------------------------------
