@@ -54,7 +54,10 @@ def _hub_unavailable() -> str | None:
     if shutil.which("npm") is None:
         return "Node.js (npm) is not installed: the hub's proxy comes from npm"
     if shutil.which("bwrap") is None:
-        return "bubblewrap is not installed (apt-get install bubblewrap)"
+        from grade import ensure_sandbox  # the grader's installer: apt-get under CI=true, else the command
+
+        if ensure_sandbox(install=browser.in_ci()):
+            return "bubblewrap is not installed (apt-get install bubblewrap)"
     return browser.unavailable_reason()
 
 
