@@ -33,21 +33,51 @@ class GimbalLockError(ValueError):
     """The Euler-angle kinematics are singular (pitch at +-90 deg): use the quaternion form."""
 
 
+def _angle(name: str, a) -> float:
+    """A finite angle [rad] as a float, or an error naming it."""
+    try:
+        v = float(a)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be one angle in radians (a number), got {type(a).__name__}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite angle in radians, got {v}")
+    return v
+
+
+def _vector3(name: str, v) -> np.ndarray:
+    """A finite (3,) vector, or an error that names it and gives the shape found."""
+    return as_array(name, v, shape=(3,))
+
+
+def _quaternions(name: str, q) -> np.ndarray:
+    """(4,) or (M, 4) finite quaternions, scalar first; none of them zero."""
+    q = as_array(name, q)
+    if q.ndim not in (1, 2) or q.shape[-1] != 4:
+        raise ValueError(f"{name} must be a quaternion [w, x, y, z] of shape (4,) or (M, 4), got shape {q.shape}")
+    norm = np.linalg.norm(q, axis=-1)
+    if np.any(norm < 1e-12):
+        raise ValueError(f"{name} has a zero quaternion (norm {float(np.min(norm)):.1g}): it represents no rotation")
+    return q
+
+
 # ---- elementary rotations and the ZYX Euler angles ---------------------------------------------
 def rot_x(a: float) -> np.ndarray:
     """Elementary rotation R_x(a) about x [rad]."""
+    a = _angle("a (rotation angle about x)", a)
     c, s = math.cos(a), math.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def rot_y(a: float) -> np.ndarray:
     """Elementary rotation R_y(a) about y [rad]."""
+    a = _angle("a (rotation angle about y)", a)
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def rot_z(a: float) -> np.ndarray:
     """Elementary rotation R_z(a) about z [rad]."""
+    a = _angle("a (rotation angle about z)", a)
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -81,8 +111,8 @@ def rpy_from_R(R) -> np.ndarray:
     From C_b^n = R_z R_y R_x: R[2,0] = -sin(theta), R[2,1] / R[2,2] = tan(phi), R[1,0] / R[0,0] =
     tan(psi). (3, 3) -> (3,), (M, 3, 3) -> (M, 3). At pitch +-90 deg only phi -+ psi is defined.
     """
-    R = np.asarray(R, dtype=float)
-    if R.shape[-2:] != (3, 3):
+    R = as_array("R", R)
+    if R.shape[-2:] != (3, 3) or R.ndim > 3:
         raise ValueError(f"R must have shape (3, 3) or (M, 3, 3), got {R.shape}")
     theta = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
     phi = np.arctan2(R[..., 2, 1], R[..., 2, 2])
@@ -91,8 +121,8 @@ def rpy_from_R(R) -> np.ndarray:
 
 
 def skew(v) -> np.ndarray:
-    """[v]_x, the cross-product matrix: skew(a) @ b = a x b."""
-    x, y, z = v
+    """[v]_x, the cross-product matrix: skew(a) @ b = a x b; v of shape (3,)."""
+    x, y, z = _vector3("v", v)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
@@ -106,7 +136,8 @@ def euler_rate_matrix(att_rpy_rad, *, min_cos_pitch: float = 1e-3) -> np.ndarray
     Derived with sympy from C_b^n = R_z R_y R_x in notebook 11. Raises GimbalLockError when
     |cos(theta)| < min_cos_pitch (at pitch +-90 deg roll and yaw turn about the same axis).
     """
-    phi, theta = float(att_rpy_rad[0]), float(att_rpy_rad[1])
+    att = _vector3("att_rpy_rad [roll, pitch, yaw]", att_rpy_rad)
+    phi, theta = float(att[0]), float(att[1])
     ct = math.cos(theta)
     if abs(ct) < min_cos_pitch:
         raise GimbalLockError(f"gimbal lock: pitch {theta / DEG:.3f} deg, |cos(pitch)| = {abs(ct):.2g} < "
@@ -125,14 +156,15 @@ def euler_rates(att_rpy_rad, omega_body_radps, *, min_cos_pitch: float = 1e-3) -
 
     Raises GimbalLockError near pitch +-90 deg (see euler_rate_matrix).
     """
-    return euler_rate_matrix(att_rpy_rad, min_cos_pitch=min_cos_pitch) @ np.asarray(omega_body_radps, float)
+    w_b = _vector3("omega_body_radps", omega_body_radps)
+    return euler_rate_matrix(att_rpy_rad, min_cos_pitch=min_cos_pitch) @ w_b
 
 
 # ---- quaternions: q = [w, x, y, z], scalar first, representing C_b^n ---------------------------
 def quat_multiply(p, q) -> np.ndarray:
     """Hamilton product p (x) q of scalar-first quaternions, R(p (x) q) = R(p) R(q); (4,) or (M, 4)
     (broadcast)."""
-    p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+    p, q = _quaternions("p", p), _quaternions("q", q)
     pw, px, py, pz = np.moveaxis(p, -1, 0)
     qw, qx, qy, qz = np.moveaxis(q, -1, 0)
     return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
@@ -141,13 +173,13 @@ def quat_multiply(p, q) -> np.ndarray:
 
 def quat_from_rotvec(rotvec) -> np.ndarray:
     """exp of a rotation vector theta*u [rad]: q = [cos(theta/2), sin(theta/2) u]."""
-    rx, ry, rz = (float(r) for r in rotvec)
+    rx, ry, rz = (float(r) for r in _vector3("rotvec [rad]", rotvec))
     return np.array(quat_exp_fast(rx, ry, rz))
 
 
 def quat_to_R(q) -> np.ndarray:
     """Rotation matrix of a quaternion (normalised first): (4,) -> (3, 3), (M, 4) -> (M, 3, 3)."""
-    q = np.asarray(q, dtype=float)
+    q = _quaternions("q", q)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = np.moveaxis(q, -1, 0)
     R = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
@@ -158,7 +190,7 @@ def quat_to_R(q) -> np.ndarray:
 
 def rpy_from_quat(q) -> np.ndarray:
     """rpy_from_R(quat_to_R(q)) for unit quaternions (4,) or (M, 4), without forming R."""
-    q = np.asarray(q, dtype=float)
+    q = _quaternions("q", q)
     w, x, y, z = np.moveaxis(q, -1, 0)
     theta = -np.arcsin(np.clip(2 * (x * z - w * y), -1.0, 1.0))
     phi = np.arctan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
@@ -190,7 +222,7 @@ def quat_from_R(R) -> np.ndarray:
 
 def quat_from_rpy(att_rpy_rad) -> np.ndarray:
     """Quaternion of R_z(psi) R_y(theta) R_x(phi): q_z(psi) (x) q_y(theta) (x) q_x(phi), w >= 0."""
-    phi, theta, psi = (0.5 * float(a) for a in att_rpy_rad)
+    phi, theta, psi = (0.5 * float(a) for a in _vector3("att_rpy_rad [roll, pitch, yaw]", att_rpy_rad))
     qx = (math.cos(phi), math.sin(phi), 0.0, 0.0)
     qy = (math.cos(theta), 0.0, math.sin(theta), 0.0)
     qz = (math.cos(psi), 0.0, 0.0, math.sin(psi))

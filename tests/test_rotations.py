@@ -3,6 +3,7 @@ Euler rates (the slide's matrix) against finite differences, quaternions."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -84,3 +85,30 @@ def test_euler_rates_gimbal_lock_raises():
 
 def test_ins_reexports_the_rotations():
     assert ins.R_from_rpy is rotations.R_from_rpy and ins.GimbalLockError is rotations.GimbalLockError
+
+
+@pytest.mark.parametrize("call,words", [
+    (lambda: rotations.quat_to_R([0.0, 0.0, 0.0, 0.0]), "zero quaternion"),
+    (lambda: rotations.quat_multiply([1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]), "shape (4,) or (M, 4)"),
+    (lambda: rotations.rpy_from_quat([[1.0, 0.0], [0.0, 1.0]]), "quaternion [w, x, y, z]"),
+    (lambda: rotations.quat_from_rotvec([0.1, 0.2]), "rotvec [rad] must have shape (3)"),
+    (lambda: rotations.quat_from_rpy([0.1, 0.2]), "att_rpy_rad [roll, pitch, yaw] must have shape (3)"),
+    (lambda: rotations.euler_rates([0.1, 0.2, 0.3], [1.0, 2.0]), "omega_body_radps must have shape (3)"),
+    (lambda: rotations.euler_rate_matrix([0.1]), "att_rpy_rad"),
+    (lambda: rotations.skew([1.0, 2.0]), "v must have shape (3)"),
+    (lambda: rotations.skew([1.0, np.nan, 2.0]), "v contains NaN"),
+    (lambda: rotations.rot_x(float("nan")), "finite angle"),
+    (lambda: rotations.rot_z([0.1, 0.2]), "one angle in radians"),
+    (lambda: rotations.rpy_from_R(np.eye(2)), "R must have shape (3, 3)"),
+])
+def test_bad_input_names_the_quantity_and_what_was_expected(call, words):
+    """A zero quaternion used to give NaN with a warning, a short vector 'not enough values to unpack'."""
+    with pytest.raises((ValueError, TypeError), match=re.escape(words)):
+        call()
+
+
+def test_valid_input_still_gives_the_same_numbers():
+    q = rotations.quat_from_rpy([0.1, -0.2, 0.3])
+    assert np.array_equal(rotations.quat_to_R(q), rotations.quat_to_R(np.array(q)))
+    np.testing.assert_allclose(rotations.rpy_from_quat(q), [0.1, -0.2, 0.3], atol=1e-14)
+    np.testing.assert_allclose(rotations.skew([1, 2, 3]) @ [4, 5, 6], np.cross([1, 2, 3], [4, 5, 6]), atol=0)

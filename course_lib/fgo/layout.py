@@ -29,13 +29,18 @@ class StateLayout:
     velocity: bool = True
     drift: bool = True
     extra: tuple = ()
-    systems: tuple = (gnss.GPS,)
+    systems: tuple | None = None
 
     def __post_init__(self):
         if int(self.n_sys) < 0:
             raise ValueError(f"n_sys (number of clock biases) must be 0 or more, got {self.n_sys!r}")
-        if len(self.systems) != self.n_sys:
+        if self.systems is None:  # one clock per constellation, in the kit's order (GPS, BDS, ...)
             object.__setattr__(self, "systems", tuple(range(self.n_sys)))
+        elif len(self.systems) != self.n_sys:
+            raise ValueError(f"systems {tuple(self.systems)!r} must name one constellation per clock bias "
+                             f"(n_sys = {self.n_sys}), got {len(self.systems)}")
+        else:
+            object.__setattr__(self, "systems", tuple(int(s) for s in self.systems))
 
     @property
     def system_names(self) -> tuple:
