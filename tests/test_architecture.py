@@ -468,3 +468,30 @@ def test_planted_long_module_and_function_are_caught(tree):
                                                 + f"\n\ndef planted_long():\n{body}\n" + "\n" * MAX_MODULE_LINES)
     found = size_problems(tree / "course_lib")
     assert any("planted_long()" in p for p in found) and any("lsq.py has" in p for p in found)
+
+
+# --- packaging: what the library imports is what pyproject.toml declares ----------------------------
+
+# import name -> distribution name, where they differ
+_DIST_OF = {"IPython": "ipython"}
+
+
+def third_party_imports(pkg: Path) -> set[str]:
+    """Top-level names of the non-standard-library packages the library imports (anywhere in a file)."""
+    names = set()
+    for path in library_files(pkg) + [pkg / "__init__.py"]:
+        for name, _, _ in imports_of(pkg, path):
+            top = name.split(".")[0]
+            if top != "course_lib" and top not in sys.stdlib_module_names:
+                names.add(top)
+    return names
+
+
+def test_pyproject_declares_every_package_the_library_imports():
+    """A plain `pip install .` must give a working course_lib (datasets.fetch needs pooch and requests)."""
+    import tomllib
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    declared = {re.split(r"[<>=!~;\[ ]", d, maxsplit=1)[0].strip().lower() for d in deps}
+    missing = sorted(n for n in third_party_imports(PKG) if _DIST_OF.get(n, n).lower() not in declared)
+    assert missing == [], f"course_lib imports {missing}, which pyproject.toml does not declare"
