@@ -122,22 +122,64 @@ def floor_problems(pkg: Path) -> list[str]:
     return found
 
 
-def cycle_problems(pkg: Path) -> list[str]:
-    """Import cycles between top-level modules or packages, among the imports run at import time
-    (a function-level import, such as a lazy re-export for an old name, makes no cycle)."""
+def _import_module_targets(tree: ast.AST, me: str, is_pkg: bool) -> list[tuple[str, int]]:
+    """Modules named by literal `importlib.import_module("course_lib.x")` / `import_module(".x", __package__)`
+    calls (an f-string names no fixed module and is left out)."""
+    found = []
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
+                and isinstance(node.args[0].value, str)):
+            continue
+        func = node.func
+        name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+        if name != "import_module":
+            continue
+        target = node.args[0].value
+        if target.startswith("."):
+            level = len(target) - len(target.lstrip("."))
+            target = _resolve_relative(me, is_pkg, level, target.lstrip(".") or None)
+        found.append((target, node.lineno))
+    return found
+
+
+def module_import_graph(pkg: Path) -> dict[str, set[str]]:
+    """Every library file's imports of other library files, each file a node of its own (a package's
+    __init__ is the node of the package), counting imports inside functions (lazy re-exports) and literal
+    importlib.import_module calls: any of them closes a cycle once both sides have run."""
+    files = {dotted(pkg, p): p for p in library_files(pkg)}
     graph: dict[str, set[str]] = {}
-    for path in library_files(pkg):
-        me = unit_of(pkg, path)
-        for name, _, _ in imports_of(pkg, path, module_level_only=True):
-            if name.startswith("course_lib.") and name.split(".")[1] != me:
-                graph.setdefault(me, set()).add(name.split(".")[1])
+    for me, path in files.items():
+        is_pkg = path.name == "__init__.py"
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        targets = [(name, names) for name, names, _ in imports_of(pkg, path)]
+        targets += [(name, ()) for name, _ in _import_module_targets(tree, me, is_pkg)]
+        for name, names in targets:
+            if not name.startswith("course_lib."):
+                continue
+            hits = [f"{name}.{n}" for n in names if f"{name}.{n}" in files]  # from .pkg import module
+            if len(hits) < len(names) or not names:
+                mod = name
+                while mod not in files and "." in mod:  # an attribute import: its module
+                    mod = mod.rsplit(".", 1)[0]
+                if mod in files:
+                    hits.append(mod)
+            graph.setdefault(me, set()).update(h for h in hits if h != me)
+    return graph
+
+
+def cycle_problems(pkg: Path) -> list[str]:
+    """Import cycles between library files, lazy ones included (see module_import_graph)."""
+    graph = module_import_graph(pkg)
     found, state = [], {}
+
+    def short(m):
+        return m.removeprefix("course_lib.")
 
     def visit(u, stack):
         state[u] = 1
         for v in sorted(graph.get(u, ())):
-            if state.get(v) == 1:
-                found.append(" -> ".join(stack[stack.index(v):] + [v]) if v in stack else f"{u} -> {v}")
+            if state.get(v) == 1 and v in stack:
+                found.append(" -> ".join(short(m) for m in stack[stack.index(v):] + [v]))
             elif v not in state:
                 visit(v, stack + [v])
         state[u] = 2
@@ -426,6 +468,26 @@ def test_planted_import_cycle_is_caught(tree):
     _append(tree / "course_lib" / "geodesy.py", "from . import gnss  # planted")
     _append(tree / "course_lib" / "gnss.py", "from . import geodesy  # planted")
     assert any("geodesy" in p and "gnss" in p for p in cycle_problems(tree / "course_lib"))
+
+
+def test_planted_lazy_cycle_inside_a_function_is_caught(tree):
+    """A lazy re-export (an import inside a function) closes a cycle as soon as it has run."""
+    _append(tree / "course_lib" / "kalman.py", "def _planted():\n    from . import gnss_ins\n    return gnss_ins")
+    assert any("kalman" in p and "gnss_ins" in p for p in cycle_problems(tree / "course_lib"))
+
+
+def test_planted_import_module_cycle_is_caught(tree):
+    _append(tree / "course_lib" / "robust.py",
+            "def _planted():\n    import importlib\n    return importlib.import_module('course_lib.optim')")
+    _append(tree / "course_lib" / "optim.py", "from . import robust as _planted_robust")
+    assert any("robust" in p and "optim" in p for p in cycle_problems(tree / "course_lib"))
+
+
+def test_planted_cycle_between_files_of_one_package_is_caught(tree):
+    """Each file of a package counts on its own: two files of datasets/ importing each other is a cycle."""
+    _append(tree / "course_lib" / "datasets" / "rinex.py", "from .tst import *  # planted")
+    _append(tree / "course_lib" / "datasets" / "tst.py", "def _planted():\n    from . import rinex\n    return rinex")
+    assert any("datasets.rinex" in p and "datasets.tst" in p for p in cycle_problems(tree / "course_lib"))
 
 
 @pytest.mark.parametrize("where,code", [

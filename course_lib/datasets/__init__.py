@@ -14,7 +14,8 @@ The package, one job per module:
 * ``registry``  every data file the kit uses: SHA-256, size, upstream URL pinned to a commit,
                 licence and citation (:data:`REGISTRY`, :data:`SOURCES`);
 * ``fetching``  :func:`fetch` a file by name (mirror, cache or verified download), :func:`fetch_all`;
-* ``paths``     :func:`data_path`, :class:`DataNotFoundError`;
+* ``errors``    :class:`DataNotFoundError` and where to get the files;
+* ``paths``     :func:`data_path` (a caller's folder, else `fetch`);
 * ``rinex``     RINEX readers with their damaged-file checks, :func:`read_ephemeris`;
 * ``pipeline``  :func:`load_rinex` as named steps (stack, satellite states, corrections, mask, clock jumps);
 * ``truth``, ``tst``, ``gsdc``  ground truth, the TST recordings, the smartphone logs.
@@ -33,7 +34,8 @@ from ..gnss_corrections import (MS_M, TROPO_MAPPINGS, detect_clock_jumps, gogps_
                                 saastamoinen_delay_m, tropo_mapping)
 from .fetching import DataIntegrityError, cache_dir, citation, fetch, fetch_all, fetch_path, mirror_dirs
 from .gsdc import csv_column, load_gsdc_derived, load_gsdc_device_gnss, read_csv_columns
-from .paths import WHERE_TO_GET, DataNotFoundError, data_path
+from .errors import WHERE_TO_GET, DataNotFoundError
+from .paths import data_path
 from .pipeline import (RinexRows, correct_observations, elevation_mask, load_rinex, observation_epochs,
                        repair_receiver_clock_jumps, satellite_states_at_transmit, stack_observations,
                        to_measurements, truth_window)

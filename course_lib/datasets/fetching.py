@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .paths import WHERE_TO_GET, DataNotFoundError
+from .errors import WHERE_TO_GET, DataNotFoundError
 from .registry import REGISTRY, SOURCES, upstream_url
 
 __all__ = ["DataIntegrityError", "fetch", "fetch_path", "fetch_all", "cache_dir", "mirror_dirs", "citation",

@@ -9,19 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["DataNotFoundError", "WHERE_TO_GET", "data_path", "existing_file"]
+from .errors import WHERE_TO_GET, DataNotFoundError
+from .fetching import fetch_path
 
-WHERE_TO_GET = ("Get the files with `python3 course.py data` (downloads and verifies every data file "
-                "the kit uses), or course_lib.datasets.fetch(name) for one. The Hong Kong TST recording "
-                "comes from global_fusion/dataset/ of the GraphGNSSLib repository "
-                "(https://github.com/weisongwen/GraphGNSSLib), the smartphone logs from data/unit_test/ "
-                "of https://github.com/Stanford-NavLab/gnss_lib_py. Or pass data_dir=..., or set the "
-                "environment variable COURSE_DATA_DIR to a folder laid out as the registry's names.")
-
-
-class DataNotFoundError(FileNotFoundError):
-    """A data file or folder is missing (or cannot be downloaded); the message says where to get it."""
-
+__all__ = ["data_path", "existing_file"]
 
 def data_path(*parts: str, data_dir=None) -> Path:
     """Path of a file or folder of the data layout, or DataNotFoundError saying where to get it.
@@ -32,7 +23,6 @@ def data_path(*parts: str, data_dir=None) -> Path:
     it (a folder: every registered file under it, in one place).
     """
     if data_dir is None:
-        from .fetching import fetch_path
         return fetch_path("/".join(parts))
     base = Path(data_dir)
     tried = []

@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..gnss import GnssMeasurements
-from .paths import WHERE_TO_GET, DataNotFoundError, data_path
+from .errors import WHERE_TO_GET, DataNotFoundError
+from .paths import data_path
 from .pipeline import load_rinex
 
 __all__ = ["URBAN_CANYON_DIR", "URBAN_CANYON_FILES", "STATIC_DIR", "PAPER_TABLE", "load_urban_canyon",

@@ -31,7 +31,7 @@ The EKF-vs-FGO experiments (window_study, gain_split, the decomposition grid) ar
 from __future__ import annotations
 
 from .. import gnss, optim, robust  # noqa: F401  (fgo.robust.Cauchy is what notebooks type)
-from .gnss_graph import (ROBUST_CONFIG, GnssFgoConfig, _accel_psd_ecef, accel_psd_ecef, build_gnss_graph,  # noqa: F401
+from .gnss_graph import (ROBUST_CONFIG, GnssFgoConfig, accel_psd_ecef, build_gnss_graph,
                    clock_jumps, imu_increments, initial_states, solve_gnss, solve_gnss_ins)
 from .graph import FactorGraph
 from .kinds import FactorKind, whitener, whiteners
@@ -46,14 +46,3 @@ __all__ = [
     "initial_states", "clock_jumps", "solve_gnss", "sliding_window", "SlidingWindowResult", "marginalize_oldest",
     "imu_increments", "solve_gnss_ins", "whitener", "whiteners",
 ]
-
-_MOVED_TO_STUDIES = ("window_study", "gain_split")
-
-
-def __getattr__(name):
-    """window_study and gain_split moved to course_lib.studies (floor 3); kept reachable here."""
-    if name in _MOVED_TO_STUDIES:
-        import importlib
-
-        return getattr(importlib.import_module("course_lib.studies"), name)
-    raise AttributeError(f"module 'course_lib.fgo' has no attribute {name!r}")

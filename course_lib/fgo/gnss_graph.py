@@ -68,7 +68,6 @@ def accel_psd_ecef(config: GnssMotionModel, pos_ecef_m) -> np.ndarray:
     return config.accel_psd_ecef(pos_ecef_m)
 
 
-_accel_psd_ecef = accel_psd_ecef   # the name notebook 12 used; public: accel_psd_ecef / config.accel_psd_ecef
 
 
 def _fill_nan(t, v):
