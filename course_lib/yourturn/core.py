@@ -26,6 +26,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -220,9 +221,7 @@ def _safe_mistakes(mistakes, expected, context) -> list:
 
 def load_all() -> dict[str, Exercise]:
     """Every exercise of every notebook, key -> Exercise (imports each ``nNN`` module of this package)."""
-    from . import __path__ as here
-
-    for m in pkgutil.iter_modules(here):
+    for m in pkgutil.iter_modules([str(Path(__file__).parent)]):
         if m.name.startswith("n") and m.name[1:].isdigit():
             importlib.import_module(f"{__package__}.{m.name}")
     return {k: Exercise(s.key, s.title, s.kind) for k, s in sorted(_SPECS.items())}
