@@ -156,9 +156,15 @@ def data(args: list[str]) -> int:
 
 
 def grade(args: list[str]) -> int:
-    """Instructor grading with nbgrader (tools/grade.py: release, collect, autograde, export)."""
+    """Instructor grading with nbgrader (tools/grade.py: release, collect, autograde, mark, export, feedback).
+
+    Grading runs only in the bubblewrap sandbox: with --install-sandbox (anywhere in the arguments) or
+    under CI=true, tools/grade.py installs it with apt-get when it is missing; otherwise `autograde`
+    stops with one line giving the command."""
     py = setup()
-    return subprocess.call([str(py), str(ROOT / "tools" / "grade.py"), *args], cwd=ROOT)
+    flags = [a for a in args if a == "--install-sandbox"]
+    rest = [a for a in args if a != "--install-sandbox"]
+    return subprocess.call([str(py), str(ROOT / "tools" / "grade.py"), *flags[:1], *rest], cwd=ROOT)
 
 
 def site(args: list[str]) -> int:

@@ -27,3 +27,6 @@ c.OverwriteCells.add_missing_cells = True
 # unanswered part gives a check message, not a NameError.
 c.ClearSolutions.code_stub = {"python": "# YOUR CODE HERE"}
 c.ClearSolutions.text_stub = "YOUR ANSWER HERE"
+
+# The answer key and partial-credit policy (solutions/<assignment>/key.py) never reach the release.
+c.CourseDirectory.ignore = [".ipynb_checkpoints", "*.pyc", "__pycache__", "feedback", "key.py"]

@@ -27,7 +27,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 A = "assignment2"
-sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tools"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # progress_lines, beside this file
 from progress_lines import Steps  # noqa: E402
@@ -35,7 +34,7 @@ from progress_lines import Steps  # noqa: E402
 
 def _course(base: Path, name: str, n: int) -> Path:
     import nbformat
-    from test_grading import submission
+    from grading_sample import submission
 
     root = base / name
     root.mkdir()

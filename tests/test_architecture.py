@@ -26,7 +26,7 @@ FLOOR = {
     "kalman": 2.5, "gnss_ekf": 2.5, "gnss_ins": 2.5, "fgo": 2.5, "rtk": 2.5,
     "scenarios": 3, "scenarios_rtk": 3, "constellation": 3, "datasets": 3, "rtk_data": 3, "studies": 3,
 }
-SIDE = {"plots", "widgets", "checks", "checks_assignment2", "yourturn"}
+SIDE = {"plots", "widgets", "checks", "checks_assignment2", "checks_camera", "yourturn"}
 GUI = ("matplotlib", "ipywidgets", "IPython")
 GUI_ALLOWED = {"plots", "widgets"}
 MAX_MODULE_LINES = 600

@@ -7,45 +7,43 @@ feedback), with three of its preprocessors replaced:
   its metadata were stripped (by its content), puts back missing check cells after the answer they
   check, and moves written answers typed in a new cell below their graded cell into it.
 - :class:`SandboxedExecute` (instead of nbgrader's Execute): runs the notebook in a throwaway folder
-  that holds only the release copy. On Linux the kernel runs under bubblewrap: read-only file
-  system, the course folder, the kit and the download folder hidden, private /tmp, no network, its
-  own process namespace, killed with the grader. Elsewhere it runs unsandboxed in the throwaway folder
-  (every CSV row then says so). Each cell gets the course's time limit; a cell that ignores the
-  interrupt or kills the kernel costs only its own part: the kernel is restarted, the cells before it
-  are run again, and grading goes on. The kernel's process group is killed at the end.
+  that holds only the release copy, its kernel under bubblewrap (tools/grading_sandbox.py: an
+  unprivileged user, nothing of the host but the interpreter and `course_lib`, no network, limits).
+  Each cell gets the course's time limit; a cell that ignores the interrupt or kills the kernel costs
+  only its own part: the kernel is restarted, the cells before it are run again, and grading goes on.
+  An answer cell that raised is reported as such (type, message, line); one that calls the
+  `course_lib` function solving its part is flagged for the instructor.
 - :class:`KitGrades` (instead of SaveAutoGrades): the hidden part of each check cell only records the
-  answer variables to a file; the marks are computed here, in the grading process, with
-  ``course_lib.checks_assignment2`` (the checks the student saw), and written to the gradebook.
-  Nothing a cell displays counts. Hand marks are kept when grading runs again.
+  answer variables to a file; the marks are computed here, in the grading process, with the
+  assignment's key (tools/grading_verdicts.py), and written to the gradebook as automatic marks.
+  Nothing a cell displays counts, and nothing a submission writes is read as a mark: hand marks are
+  those of the ledger (tools/grading_marks.py).
 """
 from __future__ import annotations
 
 import asyncio
 import copy
-import hashlib
-import os
 import re
 import shutil
-import signal
 import subprocess
-import sys
-import tempfile
 import time
 import uuid
 from pathlib import Path
 
 import nbformat
-from jupyter_client.manager import AsyncKernelManager
 from nbclient import NotebookClient
 from nbgrader import utils
 from nbgrader.preprocessors import NbGraderPreprocessor, SaveAutoGrades
 
-from course_lib import checks_assignment2 as a2
+from course_lib.checks_assignment2 import AUTO_PARTS, PART_ANSWERS, Missing, Unreadable, read_recorded_answers
+from course_lib.checks_assignment2.record import ANSWERS_ENV
+from grading_sandbox import (CPU_S, FILE_MB, MEMORY_MB, SandboxKernelManager, bwrap_prefix, course_lib_dir,
+                             kernel_env, kill_token_holders, sandbox_problem, scratch_dir)
+from grading_verdicts import ACCEPT_VALUES, Assignment2, load_key
 
 GRACE_S = 5.0          # after the time limit and the interrupt, how long a cell may take to stop
 LOCKED_LIMIT_S = 120.0 # the instructor's own (locked) cells: a busy machine must not fail the setup cell
 MAX_RESTARTS = 3       # kernel restarts per submission before it is declared ungradable
-BWRAP_APT = "sudo apt-get install bubblewrap"
 
 
 class GradingFailure(Exception):
@@ -158,93 +156,11 @@ def _move_written_answers(cells: list, rel: dict) -> list[str]:
     return notes
 
 
-# -------------------------------------------------------------------------------------- sandbox
-_BWRAP_OK: dict = {}
-
-
-def sandbox_problem() -> str:
-    """'' when bubblewrap can sandbox kernels here; otherwise why not (with the command that fixes it)."""
-    if "reason" in _BWRAP_OK:
-        return _BWRAP_OK["reason"]
-    if not sys.platform.startswith("linux"):
-        reason = f"bubblewrap needs Linux ({sys.platform} here)"
-    elif shutil.which("bwrap") is None:
-        reason = f"bubblewrap is not installed ({BWRAP_APT}, or `python3 course.py grade setup-sandbox`)"
-    else:
-        probe = subprocess.run(["bwrap", "--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc",
-                                "--unshare-net", "--unshare-pid", "--die-with-parent", "true"],
-                               capture_output=True, text=True)
-        reason = "" if probe.returncode == 0 else (
-            f"bubblewrap cannot create a sandbox here: {probe.stderr.strip()[:200]} (user namespaces disabled?)")
-    _BWRAP_OK["reason"] = reason
-    return reason
-
-
-def forget_sandbox_probe() -> None:
-    """Probe bubblewrap again at the next :func:`sandbox_problem` (after installing it)."""
-    _BWRAP_OK.clear()
-
-
-def _under(p: Path, roots) -> bool:
-    return any(p == r or r in p.parents for r in roots)
-
-
-def bwrap_prefix(work: Path, hide: list[Path], expose: list[Path]) -> list[str]:
-    """The bubblewrap command a kernel runs under: only `work` writable, `hide` invisible."""
-    tmp = Path(tempfile.gettempdir()).resolve()
-    cmd = ["bwrap", "--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc", "--tmpfs", str(tmp)]
-    hide = [h for h in dict.fromkeys(Path(h).resolve() for h in hide) if h.exists() and not _under(h, [tmp])]
-    for h in hide:
-        cmd += ["--tmpfs", str(h)]
-    seen = set()
-    for raw in expose:  # as the kernel will name them (a symlinked venv too), and where they really are
-        for e in (Path(os.path.abspath(raw)), Path(raw).resolve()):
-            if e not in seen and e.exists() and _under(e, hide + [tmp]) and e not in hide:
-                seen.add(e)
-                cmd += ["--ro-bind", str(e.resolve()), str(e)]
-    cmd += ["--bind", str(work), str(work), "--unshare-net", "--unshare-pid", "--unshare-ipc", "--new-session",
-            "--die-with-parent", "--chdir", str(work), "--unsetenv", "JPY_PARENT_PID", "--"]
-    return cmd
-
-
-class SandboxKernelManager(AsyncKernelManager):
-    """A kernel started under a command prefix (bubblewrap), interrupted by message, not by signal."""
-
-    prefix: list = []
-
-    def format_kernel_cmd(self, extra_arguments=None):
-        return list(self.prefix) + [sys.executable, "-m", "ipykernel_launcher", "-f", self.connection_file,
-                                    "--HistoryManager.hist_file=:memory:"]
-
-    async def interrupt_kernel(self):  # a signal would hit bubblewrap itself; ipykernel obeys this message
-        msg = self.session.msg("interrupt_request", content={})
-        self._connect_control_socket()
-        self.session.send(self._control_socket, msg)
-
-    def kill_group(self):
-        proc = getattr(getattr(self, "provisioner", None), "process", None)
-        if proc is not None and hasattr(os, "killpg"):
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError, OSError):
-                pass
-
-
-def kernel_env(work: Path, answers: Path) -> dict:
-    env = {k: v for k, v in os.environ.items()
-           if not k.startswith(("JPY_", "JUPYTER_", "IPYTHON", "MPLBACKEND", "PYTHONSTARTUP", "COURSE_"))}
-    env.update(HOME=str(work), IPYTHONDIR=str(work / ".ipython"), JUPYTER_CONFIG_DIR=str(work / ".jupyter"),
-               JUPYTER_DATA_DIR=str(work / ".jupyter"), JUPYTER_RUNTIME_DIR=str(work / ".runtime"),
-               MPLCONFIGDIR=str(work / ".matplotlib"), PYTHONDONTWRITEBYTECODE="1")
-    env[a2.ANSWERS_ENV] = str(answers)
-    return env
-
-
 def _error_output(text: str):
     return nbformat.v4.new_output("stream", name="stdout", text=f"[grading] {text}\n")
 
 
-async def _run(nb, work: Path, timeout: float, prefix: list, env: dict) -> list[str]:
+async def _run(nb, work: Path, runtime: Path, timeout: float, prefix: list, env: dict, limits: tuple) -> list[str]:
     """Execute the code cells of `nb` in order (outputs stored in place); return the events noted."""
     events: list[str] = []
     code = [i for i, c in enumerate(nb.cells) if c.cell_type == "code"]
@@ -257,13 +173,13 @@ async def _run(nb, work: Path, timeout: float, prefix: list, env: dict) -> list[
     pos = 0
     while pos < len(code):
         km = SandboxKernelManager(kernel_name="python3", transport="ipc" if prefix else "tcp",
-                                  ip=str(work / ".kernel") if prefix else "127.0.0.1",
-                                  connection_file=str(work / ".runtime" / "kernel.json"))
-        km.prefix = prefix
+                                  ip=str(runtime / "kernel") if prefix else "127.0.0.1",
+                                  connection_file=str(runtime / "kernel.json"))
+        km.prefix, km.limits = prefix, limits
         client = NotebookClient(nb, km=km, timeout_func=lambda cell: int(limit(cell)), interrupt_on_timeout=True,
                                 allow_errors=True, startup_timeout=60, iopub_timeout=4, kernel_name="python3")
         try:
-            log = open(work / ".kernel.log", "ab")
+            log = open(runtime.parent / "kernel.log", "ab")
             async with client.async_setup_kernel(cwd=str(work), env=env, stdout=log, stderr=log,
                                                   stdin=subprocess.DEVNULL):
                 for i in done:  # replay after a restart, outputs not kept
@@ -293,7 +209,7 @@ async def _run(nb, work: Path, timeout: float, prefix: list, env: dict) -> list[
             raise
         except Exception as exc:
             if not done and pos == 0:
-                said = (work / ".kernel.log").read_text(errors="replace").strip().splitlines()
+                said = (runtime.parent / "kernel.log").read_text(errors="replace").strip().splitlines()
                 raise GradingFailure(f"the kernel did not start: {type(exc).__name__}: {exc}"[:200]
                                      + (f" (kernel: {said[-1][:200]})" if said else "")) from None
             events.append(f"the kernel failed while re-running earlier cells ({type(exc).__name__})")
@@ -313,31 +229,58 @@ async def _run(nb, work: Path, timeout: float, prefix: list, env: dict) -> list[
     return events
 
 
+# ------------------------------------------------------------------------------ what a cell did
+ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+
+
+def crash_of(cell) -> str:
+    """'NameError: name 'K' is not defined, line 3' when the cell raised (not a time-limit interrupt)."""
+    for out in cell.get("outputs", []):
+        if out.get("output_type") != "error" or out.get("ename") == "KeyboardInterrupt":
+            continue
+        tb = ANSI.sub("", "\n".join(out.get("traceback", [])))
+        lines = re.findall(r"(?:Cell In\[\d+\]|<ipython-input-\d+-\w+>|line) ?,? line (\d+)|Cell In\[\d+\], line (\d+)", tb)
+        found = [a or b for a, b in lines]
+        if not found:
+            found = re.findall(r"^-*> ?(\d+)", tb, re.M)
+        where = f", line {found[-1]}" if found else ""
+        return f"{out.get('ename', 'Error')}: {ANSI.sub('', str(out.get('evalue', '')))[:200]}{where}"
+    return ""
+
+
+def solver_calls(source: str, names) -> list[str]:
+    """The course_lib functions among `names` that an answer cell calls (camera.x(...), or x imported)."""
+    found = []
+    for n in names:
+        if re.search(rf"\.{n}\s*\(", source) or (
+                re.search(rf"from\s+course_lib[\w.]*\s+import[^\n]*\b{n}\b", source)
+                and re.search(rf"(?<![\w.]){n}\s*\(", source)):
+            found.append(n)
+    return found
+
+
 # ------------------------------------------------------------------------------ nbgrader glue
 class Session:
-    """What the preprocessors of one autograde run share: settings, and per-student results."""
+    """What the preprocessors of one autograde run share: settings, the key, per-student results."""
 
     current: "Session | None" = None
 
-    def __init__(self, root: Path, assignment: str, release_dir: Path, *, timeout: float, hide: list,
-                 sandbox: bool = True, previous: dict | None = None):
-        import course_lib
-
+    def __init__(self, root: Path, assignment: str, release_dir: Path, source_dir: Path, *, timeout: float,
+                 sandbox: bool = True, limits: tuple = (MEMORY_MB, CPU_S, FILE_MB), ledger=None):
         self.root, self.assignment, self.release_dir, self.timeout = root, assignment, release_dir, timeout
         self.release = nbformat.read(release_dir / f"{assignment}.ipynb", as_version=4)
-        self.why_not_sandboxed = sandbox_problem() if sandbox else "sandbox switched off"
-        kit = Path(course_lib.__file__).resolve().parent
-        self.hide = [root, kit.parent, *hide]
-        self.expose = [kit, Path(__file__).resolve().parent, Path(sys.prefix), Path(sys.base_prefix),
-                       Path(sys.executable).parent.parent,
-                       *[Path(p) for p in sys.path if p and Path(p).is_dir() and "site-packages" in p]]
+        self.key = load_key(source_dir)
+        self.grader = Assignment2(self.key)
+        self.why_not_sandboxed = sandbox_problem() if sandbox else "sandbox switched off (--no-sandbox)"
+        self.limits = limits
+        self.ledger = ledger
+        kit = course_lib_dir()
         self.kit_files = {p: p.read_bytes() for p in kit.rglob("*.py")}
-        self.previous = previous or {}
         self.results: dict = {}
         Session.current = self
 
     def student(self, sid: str) -> dict:
-        return self.results.setdefault(sid, {"notes": [], "marks": {}, "hashes": {}})
+        return self.results.setdefault(sid, {"notes": [], "marks": {}, "crashes": {}})
 
     def check_kit(self, sid: str) -> None:
         """Put back any kit file a submission changed (possible only without the sandbox)."""
@@ -358,75 +301,103 @@ class SandboxedExecute(NbGraderPreprocessor):
     def preprocess(self, nb, resources):
         s = Session.current
         sid = resources["nbgrader"]["student"]
-        work = Path(tempfile.mkdtemp(prefix="grade-")).resolve()
+        scratch = scratch_dir()
+        work, runtime = scratch / s.assignment, scratch / "runtime"
+        token = uuid.uuid4().hex
         try:
-            for p in s.release_dir.rglob("*"):  # the release copy (data files), never solutions/
-                if p.is_file() and p.suffix != ".ipynb" and ".ipynb_checkpoints" not in p.parts:
-                    dest = work / p.relative_to(s.release_dir)
-                    dest.parent.mkdir(parents=True, exist_ok=True)
-                    shutil.copyfile(p, dest)
-            (work / ".runtime").mkdir()
-            answers = work / ".answers.jsonl"
-            prefix = [] if s.why_not_sandboxed else bwrap_prefix(work, s.hide, s.expose)
+            shutil.copytree(s.release_dir, work, ignore=shutil.ignore_patterns("*.ipynb", ".ipynb_checkpoints"))
+            runtime.mkdir()
+            answers = runtime / "answers.jsonl"
+            sandboxed = not s.why_not_sandboxed
+            prefix = bwrap_prefix(work, runtime) if sandboxed else []
+            env = kernel_env(work, runtime, ANSWERS_ENV, answers, token, sandboxed)
             st = s.student(sid)
             try:
-                events = asyncio.run(_run(nb, work, s.timeout, prefix, kernel_env(work, answers)))
+                events = asyncio.run(_run(nb, work, runtime, s.timeout, prefix, env, s.limits))
             except GradingFailure as exc:
                 st["failure"] = str(exc)
                 raise
             st["notes"].extend(events)
-            st["answers"] = a2.read_recorded_answers(answers)
+            st["answers"] = read_recorded_answers(answers)
+            for c in nb.cells:
+                gid = c.metadata.get("nbgrader", {}).get("grade_id", "")
+                part = _part_of(gid.removesuffix("_answer")) if gid.endswith("_answer") else None
+                if part and c.cell_type == "code":
+                    crash = crash_of(c)
+                    if crash:
+                        st["crashes"][part] = crash
+                        st["notes"].append(f"{part} raised {crash}")
+                    calls = solver_calls(c.source, getattr(s.key, "SOLVER_CALLS", {}).get(part, ()))
+                    if calls:
+                        st["notes"].append(f"{part}: the answer cell calls course_lib's {', '.join(calls)}, which "
+                                           "solves this part (flagged for the instructor; the marks are not changed)")
         finally:
-            shutil.rmtree(work, ignore_errors=True)
+            killed = kill_token_holders(token)
+            if killed and s.why_not_sandboxed:
+                s.student(sid)["notes"].append(f"{killed} process(es) the submission left running were killed")
+            shutil.rmtree(scratch, ignore_errors=True)
             if s.why_not_sandboxed:  # in the sandbox the kit is read-only: nothing to check
                 s.check_kit(sid)
+            if s.ledger is not None:  # whatever the submission wrote into the gradebook is undone
+                s.ledger.restore_gradebook()
         return nb, resources
 
 
+def _part_of(grade_id: str) -> str | None:
+    m = re.fullmatch(r"q(\d+)_(\d+)", grade_id or "")
+    return f"Q{m.group(1)}({m.group(2)})" if m else None
+
+
 class KitGrades(SaveAutoGrades):
-    """Marks from the recorded answers (never from outputs); hand marks kept across re-grading."""
+    """Marks from the recorded answers (never from outputs), computed here; hand marks kept as recorded."""
 
     def preprocess(self, nb, resources):
         s = Session.current
         st = s.student(resources["nbgrader"]["student"])
         locked = [c.source for c in nb.cells if c.metadata.get("nbgrader", {}).get("locked")]
-        accept = a2.accept_setting(next((src for src in locked if "_accept" in src), ""))
+        accept = accept_setting(next((src for src in locked if "_accept" in src), ""))
         answers = st.get("answers", {})
-        for part in a2.AUTO_PARTS:
+        for part in AUTO_PARTS:
             got = answers.get(part)
+            crash = st["crashes"].get(part)
             if got is None:
-                why = f"{part}: no answer was recorded (its check cell did not run to the end): 0 marks"
-                st["marks"][part] = (0.0, why)
-                st["notes"].append(why)
+                why = (f"{part} raised {crash}: no marks" if crash else
+                       f"{part}: no answer was recorded (its check cell did not run to the end): no marks")
+                st["marks"][part] = (0.0, f"✗ {why}.")
+                if not crash:
+                    st["notes"].append(why)
                 continue
-            v = a2.assignment2_verdict(part, got, accept)
-            st["marks"][part] = (a2.marks_of(v, part), v.message)
-            unreadable = [n for n, x in got.items() if isinstance(x, (a2.Missing, a2.Unreadable))
-                          and n == a2.PART_ANSWERS[part][0]]
-            if unreadable:
-                st["notes"].append(v.message.splitlines()[-1][2:])
+            j = s.grader.verdict(part, got, accept)
+            own = PART_ANSWERS[part][0]
+            if crash and not j.score:
+                j.message = f"✗ {part} raised {crash}: no marks."
+            elif crash:
+                j.message += f"\n✗ {part}: the answer cell raised {crash}."
+            st["marks"][part] = (s.grader.marks(part, j), j.message)
+            if isinstance(got.get(own), (Missing, Unreadable)) and not crash:
+                st["notes"].append(j.message.splitlines()[-1][2:])
         self._st = st
         return super().preprocess(nb, resources)
 
     def _add_score(self, cell, resources):
         gid = cell.metadata["nbgrader"]["grade_id"]
         grade = self.gradebook.find_grade(gid, self.notebook_id, self.assignment_id, self.student_id)
-        part = next((p for p, g in a2.GRADE_IDS.items() if g == gid), None)
-        if part in a2.AUTO_PARTS:
+        part = _part_of(gid)
+        if part in AUTO_PARTS:
             auto, message = self._st["marks"][part]
-            cell.outputs.append(nbformat.v4.new_output(
-                "stream", name="stdout", text=f"[grading, computed outside the notebook] {message}\n"))
-        else:
+            cell.outputs = [nbformat.v4.new_output(
+                "stream", name="stdout", text=f"[grading, computed outside the notebook] {message}\n")]
+        else:  # written answers: 0 when left as released, else marked by hand only
             auto, _ = utils.determine_grade(cell, self.log)
-        digest = hashlib.sha256(cell.source.encode()).hexdigest()[:16]
-        self._st["hashes"][gid] = digest
-        before = Session.current.previous.get(self.student_id, {}).get("hashes", {}).get(gid)
         grade.auto_score = auto
-        if grade.manual_score is not None:  # a hand mark: kept, reviewed only when the answer changed
-            grade.needs_manual_grade = before is not None and before != digest
-            if grade.needs_manual_grade:
-                self._st["notes"].append(f"{cell_label(cell, 0)}: the answer changed since it was marked by "
-                                         "hand: the hand mark is kept, please review it")
-        else:
-            grade.needs_manual_grade = auto is None
+        grade.needs_manual_grade = auto is None and grade.manual_score is None
         self.gradebook.db.commit()
+
+
+def accept_setting(setup_source: str) -> str:
+    """The Q2(2) convention set in the locked setup cell (``_accept = "exact"``); "exact" if none."""
+    m = re.search(r"^\s*_accept\s*=\s*['\"](\w+)['\"]", setup_source or "", re.M)
+    value = m.group(1) if m else "exact"
+    if value not in ACCEPT_VALUES:
+        raise ValueError(f"_accept must be one of {ACCEPT_VALUES}, got {value!r}")
+    return value
