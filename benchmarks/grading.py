@@ -1,16 +1,18 @@
 #!/usr/bin/env python3
-"""Autograde time per submission: plain `nbgrader autograde` against the kit's grading, in one run.
+"""Grading throughput: the kit serial, the kit in parallel, and plain nbgrader serial, in one run.
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/grading.py [--n 10]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/grading.py [--n 10] [--jobs 2] [--json out.json]
 
-Builds two identical temporary course directories from solutions/, with `--n` correct submissions of
-Assignment 2 made from the release version, and grades them: once with nbgrader's own autograde
-(in-process, its Execute and SaveAutoGrades: the kernel unsandboxed, marks from displayed outputs),
-once with tools/grade.py's (normalized notebook, kernel under bubblewrap where available, marks
-computed outside the kernel). Per-submission wall time around each submission's autograde call (the
-kit's is recorded by grade.py itself); prints median and max of both and their ratio. The target is a
-kit median at most 1.5 x nbgrader's, sandbox included. Both runs also check that every submission got
-its 42 auto-graded marks, so the comparison is between two gradings that work.
+Runs in the environment of `course.py grade` (.venv from environment.txt: no pytest needed). Builds
+three identical temporary course directories from solutions/, with `--n` correct submissions of
+Assignment 2 made from the release version (tools/grading_sample.py), and grades them: with plain
+`nbgrader autograde` (in-process, its Execute and SaveAutoGrades: the kernel unsandboxed, marks from
+displayed outputs), with tools/grade.py serially, and with tools/grade.py --jobs N (each submission in
+its own bubblewrap sandbox, marks computed outside the kernel). Prints submissions per minute of each
+side by side, and the parallel/serial ratio (goal: >= 1.7 with 2 jobs on 2 cores; a class of 200 in
+under 10 minutes). Every run checks that each submission got its 42 automatic marks, and the two kit
+runs that their CSVs are identical. `--json` writes {"rows": [{"grader", "jobs", "n", "seconds",
+"submissions_per_min"}]}.
 """
 from __future__ import annotations
 
@@ -18,7 +20,6 @@ import argparse
 import json
 import os
 import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -69,38 +70,58 @@ def plain(root: Path, step) -> list[float]:
     return times
 
 
-def kit(root: Path) -> tuple[list[float], str]:
-    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "grade.py"), "--root", str(root), "autograde", A],
-                          capture_output=True, text=True)
+def kit(root: Path, jobs: int) -> float:
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "grade.py"), "--root", str(root), "autograde", A,
+                           "--jobs", str(jobs)], capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     status = json.loads((root / "autograded" / f"{A}.grading-status.json").read_text())
     for sid, st in status.items():
         assert st["status"] == "graded" and sum(st["marks"].values()) == 42, (sid, st)
-    sandbox = {st["sandbox"] for st in status.values()}
-    return [st["seconds"] for st in status.values()], ", ".join(sorted(sandbox))
+        assert st["sandbox"] == "bubblewrap", st["sandbox"]
+    subprocess.run([sys.executable, str(ROOT / "tools" / "grade.py"), "--root", str(root), "export", A,
+                    str(root / "grades.csv")], check=True, capture_output=True)
+    return seconds
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=10, help="correct submissions (default 10)")
+    ap.add_argument("--jobs", type=int, default=2, help="parallel jobs of the kit's second run (default 2)")
+    ap.add_argument("--json", type=Path, help="also write the rows to this JSON file")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     step = Steps()
     with tempfile.TemporaryDirectory(prefix="grading-bench-") as tmp:
         base = Path(tmp)
-        plain_root, kit_root = _course(base, "plain", args.n), _course(base, "kit", args.n)
-        step(f"{args.n} submissions written twice; grading them with plain nbgrader")
-        t_plain = plain(plain_root, step)
-        step("grading them with the kit (tools/grade.py autograde)")
-        t_kit, sandbox = kit(kit_root)
+        roots = {name: _course(base, name, args.n) for name in ("plain", "serial", "parallel")}
+        step(f"{args.n} submissions written three times; grading them with plain nbgrader")
+        t0 = time.perf_counter()
+        plain(roots["plain"], step)
+        t_plain = time.perf_counter() - t0
+        step("grading them with the kit, serially")
+        t_serial = kit(roots["serial"], 1)
+        step(f"grading them with the kit, --jobs {args.jobs}")
+        t_par = kit(roots["parallel"], args.jobs)
+        same = (roots["serial"] / "grades.csv").read_bytes() == (roots["parallel"] / "grades.csv").read_bytes()
+        assert same, "the parallel run's CSV differs from the serial run's"
         step("done")
-    rows = [("nbgrader autograde (plain)", t_plain), (f"kit grading (kernel: {sandbox})", t_kit)]
-    print(f"Autograde time per submission, {args.n} correct submissions of {A}, one run:")
-    print(f"{'':38s} {'median [s]':>10s} {'max [s]':>9s}")
-    for name, t in rows:
-        print(f"{name:38s} {statistics.median(t):10.2f} {max(t):9.2f}")
-    ratio = statistics.median(t_kit) / statistics.median(t_plain)
-    print(f"ratio of medians kit / plain: {ratio:.2f} (target <= 1.5)")
+    rows = [dict(grader="kit", jobs=1, n=args.n, seconds=round(t_serial, 2)),
+            dict(grader="kit", jobs=args.jobs, n=args.n, seconds=round(t_par, 2)),
+            dict(grader="nbgrader", jobs=1, n=args.n, seconds=round(t_plain, 2))]
+    for r in rows:
+        r["submissions_per_min"] = round(60 * r["n"] / r["seconds"], 2)
+    print(f"Grading throughput, {args.n} correct submissions of {A}, one run (CSV of both kit runs identical):")
+    print(f"{'':34s} {'seconds':>9s} {'submissions/min':>16s}")
+    for r, name in zip(rows, ("kit, serial (bubblewrap)", f"kit, --jobs {args.jobs} (bubblewrap)",
+                              "plain nbgrader, serial (no sandbox)")):
+        print(f"{name:34s} {r['seconds']:9.1f} {r['submissions_per_min']:16.2f}")
+    print(f"kit parallel / kit serial: {rows[1]['submissions_per_min'] / rows[0]['submissions_per_min']:.2f} "
+          f"(goal >= 1.7 with 2 jobs on 2 cores); kit serial / plain nbgrader: "
+          f"{rows[0]['submissions_per_min'] / rows[2]['submissions_per_min']:.2f}")
+    if args.json:
+        args.json.write_text(json.dumps({"rows": rows}, indent=1) + "\n")
     return 0
 
 

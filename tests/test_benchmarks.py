@@ -24,7 +24,7 @@ CASES = [
     (["rtk.py", "--no-canyon"], "RTK-EKF / RTKLIB time per epoch", ("real", "rtklib")),
     (["fgo_scaling.py", "--epochs", "600", "--runs", "1", "--solvers", "course_lib", "gtsam"],
      "600 epochs", None),
-    (["grading.py", "--n", "1"], "ratio of medians kit / plain", None),
+    (["grading.py", "--n", "1"], "kit parallel / kit serial", None),
 ]
 
 

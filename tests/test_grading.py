@@ -487,7 +487,8 @@ def test_regrading_hand_marks_planted_marks_and_the_convention(course):
     setup.source = setup.source.replace('_accept = "exact"', '_accept = "either"')
     nbformat.write(nb, src)
     _grade(root, "release", A)
-    _grade(root, "autograde", A, *[ids[e] for e in ("correct.ipynb", "once_convention.ipynb", "wrong_q1_1.ipynb")])
+    _grade(root, "autograde", A, *[ids[e] for e in ("correct.ipynb", "once_convention.ipynb", "wrong_q1_1.ipynb")],
+           "--jobs", "2")  # in parallel: the rows must be what the serial run gives
     _grade(root, "autograde", A, ids["blank.ipynb"], ids["tamper_plant.ipynb"], "--no-sandbox")
     _grade(root, "export", A, str(root / "grades_again.csv"))
     rows = _rows(root / "grades_again.csv")

@@ -35,9 +35,11 @@ import csv
 import json
 import os
 import re
+import selectors
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -173,8 +175,11 @@ def _failure_reason(result: dict) -> str:
 
 
 def autograde(root: Path, assignment: str, students: list[str] | None = None, *, sandbox: bool = True,
-              install: bool = False) -> int:
-    """Grade every collected submission (or `students`); record marks, notes and failures with reasons."""
+              install: bool = False, jobs: int = 1, worker_out: Path | None = None) -> int:
+    """Grade every collected submission (or `students`); record marks, notes and failures with reasons.
+
+    `jobs` > 1 grades in that many worker processes, each submission in its own sandbox; the records
+    are merged here, so the CSV is the serial run's. A worker (`worker_out`) writes its records there."""
     from grading_collect import notebook_json_problem
     from grading_marks import Ledger
     from grading_run import KitGrades, Normalize, SandboxedExecute, Session
@@ -201,24 +206,34 @@ def autograde(root: Path, assignment: str, students: list[str] | None = None, *,
         return 1
     status_path = _records(root, STATUS_NAME, assignment)
     status = _load(status_path)
+    if jobs > 1 and len(todo) > 1 and worker_out is None:
+        if not sandbox:
+            print("grade.py: --jobs needs the sandbox (without it a submission could write another's marks): "
+                  "grading one at a time")
+        else:
+            return _parallel(root, assignment, todo, jobs, status, status_path, install)
     release_dir = Path(coursedir.format_path(coursedir.release_directory, ".", assignment))
     source_dir = Path(coursedir.format_path(coursedir.source_directory, ".", assignment))
     timeout = float(config.Execute.timeout) if "timeout" in config.Execute else 30.0
     kit = config.get("CourseKit", {})
     limits = (int(kit.get("memory_mb", 2048)), int(kit.get("cpu_s", 600)), int(kit.get("file_mb", 64)))
     ledger = Ledger(root, assignment, coursedir.db_url)
-    ledger.sweep()  # formgrader marks given since the last run, before any submission runs
+    if worker_out is None:
+        ledger.sweep()  # formgrader marks given since the last run, before any submission runs
+    else:  # the other workers' automatic marks are theirs to write; hand marks are still the ledger's
+        ledger.restore_auto = False
     session = Session(root, assignment, release_dir, source_dir, timeout=timeout, sandbox=sandbox, limits=limits,
                       ledger=ledger)
     n_failed = 0
-    for sid in todo:
+    ledger.snapshot()
+    for k, sid in enumerate(todo, 1):
         nb_path = root / "submitted" / sid / assignment / f"{assignment}.ipynb"
         problem = notebook_json_problem(nb_path) if nb_path.exists() else "no notebook in submitted/"
         st = session.student(sid)
         t0 = time.perf_counter()
-        ledger.snapshot()
         if not problem:
             result = api.autograde(assignment, sid, force=True, create=True)
+            ledger.snapshot()  # this student's new automatic marks: kept from here on
             graded = (root / "autograded" / sid / assignment / f"{assignment}.ipynb").exists()
             if not (result.get("success") and graded):
                 problem = st.get("failure") or _failure_reason(result)
@@ -229,17 +244,68 @@ def autograde(root: Path, assignment: str, students: list[str] | None = None, *,
         if problem:
             n_failed += 1
             entry.update(status="failed", reason=problem)
-            print(f"grade.py: {sid}: FAILED TO GRADE: {problem}")
+            print(f"grade.py: [{k}/{len(todo)}] {sid}: FAILED TO GRADE: {problem}", flush=True)
         else:
             entry.update(status="graded")
-            print(f"grade.py: {sid}: graded" + "".join(f"; {n}" for n in st["notes"]))
+            print(f"grade.py: [{k}/{len(todo)}] {sid}: graded" + "".join(f"; {n}" for n in st["notes"]), flush=True)
         status[sid] = entry
     ledger.restore_gradebook()
+    if worker_out is not None:
+        _save(worker_out, {sid: status[sid] for sid in todo})
+        return 0
     ledger.save()
     _save(status_path, status)
     print(f"grade.py: {len(todo) - n_failed} graded, {n_failed} failed to grade"
           + ("" if not session.why_not_sandboxed else f" (NOT sandboxed: {session.why_not_sandboxed})"))
     return 0
+
+
+def _parallel(root: Path, assignment: str, todo: list[str], jobs: int, status: dict, status_path: Path,
+              install: bool) -> int:
+    """Grade `todo` in `jobs` worker processes (tools/grade.py autograde --worker), merge their records."""
+    from grading_marks import Ledger
+
+    refusal = ensure_sandbox(install)
+    if refusal:
+        print(refusal)
+        return 3
+    _, coursedir = nbgrader_api(root)
+    ledger = Ledger(root, assignment, coursedir.db_url)
+    ledger.sweep()
+    ledger.restore_auto = False  # the automatic marks are the workers'; hand marks are the ledger's
+    chunks = [todo[i::jobs] for i in range(jobs) if todo[i::jobs]]
+    with tempfile.TemporaryDirectory(prefix="grade-jobs-") as tmp:
+        outs = [Path(tmp) / f"worker{i}.json" for i in range(len(chunks))]
+        procs = [subprocess.Popen([sys.executable, __file__, "--root", str(root), "autograde", assignment, *chunk,
+                                   "--worker", str(out)], stdout=subprocess.PIPE, text=True)
+                 for out, chunk in zip(outs, chunks)]
+        done = 0
+        sel = selectors.DefaultSelector()
+        for p in procs:
+            sel.register(p.stdout, selectors.EVENT_READ)
+        while sel.get_map():
+            for key, _ in sel.select():
+                line = key.fileobj.readline()
+                if not line:
+                    sel.unregister(key.fileobj)
+                    continue
+                m = re.match(r"grade\.py: \[\d+/\d+\] (.*)", line)
+                if m:
+                    done += 1
+                    print(f"grade.py: [{done}/{len(todo)}] {m.group(1)}", flush=True)
+        rcs = [p.wait() for p in procs]
+        for sid in todo:
+            status.pop(sid, None)
+        for out in outs:
+            status.update(_load(out))
+    missing = [sid for sid in todo if sid not in status]
+    for sid in missing:
+        status[sid] = {"status": "failed", "reason": "its grading worker stopped", "notes": [], "marks": {}}
+    ledger.restore_gradebook()
+    _save(status_path, status)
+    n_failed = sum(status[sid].get("status") != "graded" for sid in todo)
+    print(f"grade.py: {len(todo) - n_failed} graded, {n_failed} failed to grade ({len(chunks)} jobs)")
+    return 0 if not any(rcs) else 1
 
 
 # ------------------------------------------------------------------------------------------- export
@@ -403,6 +469,8 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("students", nargs="*", help="only these student ids (default: all collected)")
     s.add_argument("--no-sandbox", action="store_true",
                    help="grade without bubblewrap anyway (every row and feedback file says 'not sandboxed')")
+    s.add_argument("--jobs", type=int, default=1, help="grade in N processes, each submission in its own sandbox")
+    s.add_argument("--worker", type=Path, help=argparse.SUPPRESS)
     s = sub.add_parser("export", help="write the CSV gradebook")
     s.add_argument("assignment")
     s.add_argument("csv", type=Path, nargs="?", default=Path("grades.csv"))
@@ -429,7 +497,8 @@ def main(argv: list[str] | None = None) -> int:
         return collect(root, args.assignment, args.folder)
     if args.command == "autograde":
         return autograde(root, args.assignment, args.students or None, sandbox=not args.no_sandbox,
-                         install=args.install_sandbox or _under_ci())
+                         install=args.install_sandbox or _under_ci(), jobs=max(1, args.jobs),
+                         worker_out=args.worker)
     if args.command == "setup-sandbox":
         refusal = ensure_sandbox(install=True)
         print(refusal or "grade.py: the sandbox works (bubblewrap)")

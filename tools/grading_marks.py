@@ -36,6 +36,7 @@ class Ledger:
         self.assignment, self.db = assignment, db_path(db_url)
         self.marks: dict = json.loads(self.path.read_text(encoding="utf-8")) if self.path.exists() else {}
         self._snapshot: dict = {}
+        self.restore_auto = True  # a parallel worker leaves the other workers' automatic marks alone
 
     def save(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -103,8 +104,11 @@ class Ledger:
             for row_id, sid, gid, manual, extra, auto, needs in self._rows(con):
                 hand = self.marks.get(sid, {}).get(gid)
                 want_manual = None if hand is None else hand["score"]
-                old = self._snapshot.get(row_id)
-                want = (want_manual, old[1] if old else None, old[2] if old else auto, old[3] if old else needs)
+                if not self.restore_auto:
+                    want = (want_manual, extra, auto, needs)
+                else:
+                    old = self._snapshot.get(row_id)
+                    want = (want_manual, old[1] if old else None, old[2] if old else auto, old[3] if old else needs)
                 if (manual, extra, auto, needs) != want:
                     con.execute("UPDATE grade SET manual_score = ?, extra_credit = ?, auto_score = ?, "
                                 "needs_manual_grade = ? WHERE id = ?", (*want, row_id))
