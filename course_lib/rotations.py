@@ -222,3 +222,63 @@ def quat_rotate_fast(q, v) -> tuple:
     vx, vy, vz = v
     tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
     return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
+# ---- SO(3) exponential and logarithm maps (Lie algebra so(3) = rotation vectors) ----------------
+def _so3_coeffs(t2: float) -> tuple:
+    """a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3 for t^2 = |phi|^2 (Taylor near 0)."""
+    if t2 < 1e-8:
+        return 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+    t = math.sqrt(t2)
+    s, c = math.sin(t), math.cos(t)
+    return s / t, (1.0 - c) / t2, (t - s) / (t2 * t)
+
+
+def so3_exp(phi) -> np.ndarray:
+    """Exp(phi) = I + a [phi]_x + b [phi]_x^2 (Rodrigues), phi a rotation vector [rad] (3,) -> (3, 3)."""
+    p = np.asarray(phi, dtype=float)
+    a, b, _ = _so3_coeffs(float(p @ p))
+    K = skew(p)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def so3_log(R) -> np.ndarray:
+    """Log(R): the rotation vector phi [rad] with Exp(phi) = R, |phi| <= pi (3, 3) -> (3,)."""
+    R = np.asarray(R, dtype=float)
+    c = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
+    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if c > 1.0 - 1e-6:  # small angle: sin t / t from the Taylor series of the vee part
+        s2 = float(v @ v)
+        return v * (1.0 + s2 / 6.0 + 3.0 * s2 * s2 / 40.0)
+    t = math.atan2(float(np.linalg.norm(v)), c)  # atan2, not acos: accurate near 0 and pi
+    if c > -0.99:
+        return v * (t / math.sin(t))
+    # near pi: axis from the symmetric part, sign from the antisymmetric part
+    B = 0.5 * (R + R.T) - c * np.eye(3)
+    k = int(np.argmax(np.diag(B)))
+    axis = B[k] / math.sqrt(max(B[k, k], 1e-300))
+    if axis @ v < 0:
+        axis = -axis
+    axis /= np.linalg.norm(axis)
+    return axis * t
+
+
+def so3_right_jacobian(phi) -> np.ndarray:
+    """J_r(phi) = I - b [phi]_x + c [phi]_x^2, with Exp(phi + d) ~ Exp(phi) Exp(J_r(phi) d)."""
+    p = np.asarray(phi, dtype=float)
+    _, b, c = _so3_coeffs(float(p @ p))
+    K = skew(p)
+    return np.eye(3) - b * K + c * (K @ K)
+
+
+def so3_right_jacobian_inv(phi) -> np.ndarray:
+    """J_r(phi)^-1 = I + [phi]_x / 2 + (1/t^2 - (1 + cos t) / (2 t sin t)) [phi]_x^2, t = |phi|."""
+    p = np.asarray(phi, dtype=float)
+    t2 = float(p @ p)
+    K = skew(p)
+    if t2 < 1e-8:
+        e = 1.0 / 12.0 + t2 / 720.0
+    else:
+        t = math.sqrt(t2)
+        e = 1.0 / t2 - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
+    return np.eye(3) + 0.5 * K + e * (K @ K)
