@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import as_array, as_vector
-from .rotations import skew, so3_exp, so3_log, so3_right_jacobian, so3_right_jacobian_inv
+from .rotations import skew, skew_stack, so3_exp, so3_log, so3_right_jacobian
 
 FORMS = ("tangent", "manifold")
 _I3 = np.eye(3)
@@ -119,21 +119,68 @@ class PreintegrationParams:
                    omega_coriolis_n_radps=omega_coriolis_n_radps)
 
 
-def _d_jr_times(theta: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """d (J_r(theta) c) / d theta for a fixed c (3 x 3): the derivative of the tangent-space update."""
+def tangent_terms(theta: np.ndarray, w: np.ndarray) -> tuple:
+    """Exp(theta), J_r(theta), J_r(theta)^-1, w_t = J_r^-1 w and d(J_r^-1 w)/d theta at once (the
+    tangent-form update of one sample: one set of trigonometric coefficients, few small products;
+    theta, w (3,) or stacks (F, 3)).
+
+    d(J_r(theta) c)/d theta for fixed c = w_t, with J_r = I - b [theta]_x + c2 [theta]_x^2, is
+        -(theta x c) b' theta^T / t + b [c]_x + (theta x (theta x c)) c2' theta^T / t
+        + c2 ((theta . c) I + theta c^T - 2 c theta^T),
+    and d(J_r^-1 w)/d theta = -J_r^-1 d(J_r c)/d theta (GTSAM's DexpFunctor::applyInvDexp)."""
+    if np.ndim(theta) == 2:
+        return _tangent_terms_stack(np.asarray(theta, float), np.asarray(w, float))
     t2 = float(theta @ theta)
+    K = skew(theta)
+    K2 = K @ K
     if t2 < 1e-4:
-        b, cc = 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b, c2 = 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
         db, dc = -1.0 / 12.0 + t2 / 180.0, -1.0 / 60.0 + t2 / 1260.0  # (db/dt) / t, (dc/dt) / t
+        e = 1.0 / 12.0 + t2 / 720.0
     else:
         t = math.sqrt(t2)
         s, co = math.sin(t), math.cos(t)
-        b, cc = (1.0 - co) / t2, (t - s) / (t2 * t)
+        a, b, c2 = s / t, (1.0 - co) / t2, (t - s) / (t2 * t)
         db = (t * s - 2.0 * (1.0 - co)) / (t2 * t2)
         dc = (t * (1.0 - co) - 3.0 * (t - s)) / (t2 * t2 * t)
-    txc = np.cross(theta, c)
-    return (-np.outer(txc, theta) * db + b * skew(c) + np.outer(np.cross(theta, txc), theta) * dc
-            + cc * (float(theta @ c) * _I3 + np.outer(theta, c) - 2.0 * np.outer(c, theta)))
+        e = 1.0 / t2 - (1.0 + co) / (2.0 * t * s)
+    R = _I3 + a * K + b * K2
+    Jr = _I3 - b * K + c2 * K2
+    Jr_inv = _I3 + 0.5 * K + e * K2
+    c = Jr_inv @ w
+    txc = K @ c
+    D = ((K @ txc * dc - txc * db)[:, None] * theta[None, :] + b * skew(c)
+         + c2 * (float(theta @ c) * _I3 + theta[:, None] * c[None, :] - 2.0 * c[:, None] * theta[None, :]))
+    return R, Jr, Jr_inv, c, -Jr_inv @ D
+
+
+def _tangent_terms_stack(theta: np.ndarray, w: np.ndarray) -> tuple:
+    """tangent_terms for stacks theta (F, 3), w (F, 3) (the factor graph's Jacobians)."""
+    t2 = np.sum(theta * theta, 1)
+    small = t2 < 1e-4
+    ts2 = np.where(small, 1.0, t2)
+    t = np.sqrt(ts2)
+    s, co = np.sin(t), np.cos(t)
+    a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, s / t)
+    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - co) / ts2)
+    c2 = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - s) / (ts2 * t))
+    db = np.where(small, -1.0 / 12.0 + t2 / 180.0, (t * s - 2.0 * (1.0 - co)) / (ts2 * ts2))
+    dc = np.where(small, -1.0 / 60.0 + t2 / 1260.0, (t * (1.0 - co) - 3.0 * (t - s)) / (ts2 * ts2 * t))
+    e = np.where(small, 1.0 / 12.0 + t2 / 720.0, 1.0 / ts2 - (1.0 + co) / (2.0 * t * np.where(small, 1.0, s)))
+    K = skew_stack(theta)
+    K2 = K @ K
+    x = lambda v: v[:, None, None]  # noqa: E731
+    R = _I3 + x(a) * K + x(b) * K2
+    Jr = _I3 - x(b) * K + x(c2) * K2
+    Jr_inv = _I3 + 0.5 * K + x(e) * K2
+    c = np.einsum("fij,fj->fi", Jr_inv, w)
+    txc = np.einsum("fij,fj->fi", K, c)
+    u = np.einsum("fij,fj->fi", K, txc) * dc[:, None] - txc * db[:, None]
+    D = (u[:, :, None] * theta[:, None, :] + x(b) * skew_stack(c)
+         + x(c2) * (np.sum(theta * c, 1)[:, None, None] * _I3 + theta[:, :, None] * c[:, None, :]
+                    - 2.0 * c[:, :, None] * theta[:, None, :]))
+    return R, Jr, Jr_inv, c, -Jr_inv @ D
 
 
 class Preintegrated:
@@ -174,14 +221,11 @@ class Preintegrated:
     def _step_tangent(self, a, w, dt):
         """Mean update and its Jacobians A (9 x 9), B (9 x 3, accel), C (9 x 3, gyro)."""
         th = self.theta
-        Jr = so3_right_jacobian(th)
-        Jr_inv = so3_right_jacobian_inv(th)
-        w_t = Jr_inv @ w
-        R = so3_exp(th)
+        R, Jr, Jr_inv, w_t, w_t_H_th = tangent_terms(th, w)
         a_n = R @ a
         dt22 = 0.5 * dt * dt
         A = np.eye(9)
-        A[0:3, 0:3] += -Jr_inv @ _d_jr_times(th, w_t) * dt
+        A[0:3, 0:3] += w_t_H_th * dt
         a_H_th = R @ skew(-a) @ Jr
         A[3:6, 0:3] = a_H_th * dt22
         A[3:6, 6:9] = _I3 * dt
@@ -254,6 +298,20 @@ class Preintegrated:
         for k in range(f.shape[0]):
             self.integrate(f[k], w[k], dt[k])
         return self
+
+    def residual_covariance(self) -> np.ndarray:
+        """Sigma in the coordinates of the IMU factor's residual (GTSAM 4.3's residualCovariance):
+        D Sigma D^T, D = diag(J_r(theta), Delta R^T, Delta R^T[, -I_6]). The residual's rotation is
+        a right perturbation of Delta R = Exp(theta), its position and velocity are expressed in the
+        body frame at j (at a zero residual: rotated by Delta R^T), and its bias rows are b_i - b_j,
+        the opposite sign of the bias increment the 15-state covariance propagates."""
+        n = self.Sigma.shape[0]
+        D = np.eye(n)
+        D[0:3, 0:3] = so3_right_jacobian(self.theta)
+        D[3:6, 3:6] = D[6:9, 6:9] = self.delta_R.T
+        if n == 15:
+            D[9:, 9:] = -np.eye(6)
+        return D @ self.Sigma @ D.T
 
     # ---- bias correction and prediction ------------------------------------------------------
     def bias_corrected_tangent(self, b_accel_mps2, b_gyro_radps) -> np.ndarray:

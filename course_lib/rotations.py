@@ -225,26 +225,62 @@ def quat_rotate_fast(q, v) -> tuple:
 
 
 # ---- SO(3) exponential and logarithm maps (Lie algebra so(3) = rotation vectors) ----------------
-def _so3_coeffs(t2: float) -> tuple:
+# Each takes one rotation vector (3,) (a fast scalar path, used at the IMU rate) or a stack (..., 3).
+def _so3_coeffs(t2):
     """a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3 for t^2 = |phi|^2 (Taylor near 0)."""
-    if t2 < 1e-8:
-        return 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
-    t = math.sqrt(t2)
-    s, c = math.sin(t), math.cos(t)
-    return s / t, (1.0 - c) / t2, (t - s) / (t2 * t)
+    if np.ndim(t2) == 0:
+        if t2 < 1e-8:
+            return 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+        t = math.sqrt(t2)
+        s, c = math.sin(t), math.cos(t)
+        return s / t, (1.0 - c) / t2, (t - s) / (t2 * t)
+    small = t2 < 1e-8
+    t2s = np.where(small, 1.0, t2)
+    t = np.sqrt(t2s)
+    s, c = np.sin(t), np.cos(t)
+    return (np.where(small, 1.0 - t2 / 6.0, s / t), np.where(small, 0.5 - t2 / 24.0, (1.0 - c) / t2s),
+            np.where(small, 1.0 / 6.0 - t2 / 120.0, (t - s) / (t2s * t)))
+
+
+def skew_stack(v) -> np.ndarray:
+    """[v]_x for a stack of vectors (..., 3) -> (..., 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    K = np.zeros(v.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return K
+
+
+def _poly(p, c1, c2, sign=1.0):
+    """I + c1 [p]_x + c2 [p]_x^2 for one vector or a stack."""
+    p = np.asarray(p, dtype=float)
+    K = skew(p) if p.ndim == 1 else skew_stack(p)
+    c1, c2 = np.asarray(c1)[..., None, None], np.asarray(c2)[..., None, None]
+    return np.eye(3) + sign * c1 * K + c2 * (K @ K)
 
 
 def so3_exp(phi) -> np.ndarray:
-    """Exp(phi) = I + a [phi]_x + b [phi]_x^2 (Rodrigues), phi a rotation vector [rad] (3,) -> (3, 3)."""
+    """Exp(phi) = I + a [phi]_x + b [phi]_x^2 (Rodrigues), phi a rotation vector [rad] (..., 3) -> (..., 3, 3)."""
     p = np.asarray(phi, dtype=float)
-    a, b, _ = _so3_coeffs(float(p @ p))
-    K = skew(p)
-    return np.eye(3) + a * K + b * (K @ K)
+    a, b, _ = _so3_coeffs(np.sum(p * p, -1) if p.ndim > 1 else float(p @ p))
+    return _poly(p, a, b)
 
 
 def so3_log(R) -> np.ndarray:
-    """Log(R): the rotation vector phi [rad] with Exp(phi) = R, |phi| <= pi (3, 3) -> (3,)."""
+    """Log(R): the rotation vector phi [rad] with Exp(phi) = R, |phi| <= pi, (..., 3, 3) -> (..., 3)."""
     R = np.asarray(R, dtype=float)
+    if R.ndim > 2:
+        Rs = R.reshape(-1, 3, 3)
+        c = np.clip(0.5 * (np.trace(Rs, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+        v = 0.5 * np.stack([Rs[:, 2, 1] - Rs[:, 1, 2], Rs[:, 0, 2] - Rs[:, 2, 0], Rs[:, 1, 0] - Rs[:, 0, 1]], -1)
+        s2 = np.sum(v * v, -1)
+        t = np.arctan2(np.sqrt(s2), c)
+        small = c > 1.0 - 1e-6
+        k = np.where(small, 1.0 + s2 / 6.0 + 3.0 * s2 * s2 / 40.0, t / np.where(small, 1.0, np.sin(t)))
+        out = v * k[:, None]
+        for i in np.flatnonzero(c <= -0.99):  # near pi: the single-matrix path
+            out[i] = so3_log(Rs[i])
+        return out.reshape(R.shape[:-2] + (3,))
     c = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
     v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     if c > 1.0 - 1e-6:  # small angle: sin t / t from the Taylor series of the vee part
@@ -264,21 +300,26 @@ def so3_log(R) -> np.ndarray:
 
 
 def so3_right_jacobian(phi) -> np.ndarray:
-    """J_r(phi) = I - b [phi]_x + c [phi]_x^2, with Exp(phi + d) ~ Exp(phi) Exp(J_r(phi) d)."""
+    """J_r(phi) = I - b [phi]_x + c [phi]_x^2, with Exp(phi + d) ~ Exp(phi) Exp(J_r(phi) d); (..., 3)."""
     p = np.asarray(phi, dtype=float)
-    _, b, c = _so3_coeffs(float(p @ p))
-    K = skew(p)
-    return np.eye(3) - b * K + c * (K @ K)
+    _, b, c = _so3_coeffs(np.sum(p * p, -1) if p.ndim > 1 else float(p @ p))
+    return _poly(p, b, c, sign=-1.0)
 
 
 def so3_right_jacobian_inv(phi) -> np.ndarray:
-    """J_r(phi)^-1 = I + [phi]_x / 2 + (1/t^2 - (1 + cos t) / (2 t sin t)) [phi]_x^2, t = |phi|."""
+    """J_r(phi)^-1 = I + [phi]_x / 2 + (1/t^2 - (1 + cos t) / (2 t sin t)) [phi]_x^2, t = |phi|; (..., 3)."""
     p = np.asarray(phi, dtype=float)
-    t2 = float(p @ p)
-    K = skew(p)
-    if t2 < 1e-8:
-        e = 1.0 / 12.0 + t2 / 720.0
+    if p.ndim == 1:
+        t2 = float(p @ p)
+        if t2 < 1e-8:
+            e = 1.0 / 12.0 + t2 / 720.0
+        else:
+            t = math.sqrt(t2)
+            e = 1.0 / t2 - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
     else:
-        t = math.sqrt(t2)
-        e = 1.0 / t2 - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
-    return np.eye(3) + 0.5 * K + e * (K @ K)
+        t2 = np.sum(p * p, -1)
+        small = t2 < 1e-8
+        t2s = np.where(small, 1.0, t2)
+        t = np.sqrt(t2s)
+        e = np.where(small, 1.0 / 12.0 + t2 / 720.0, 1.0 / t2s - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
+    return _poly(p, 0.5, e)

@@ -25,6 +25,7 @@ CASES = [
     (["fgo_scaling.py", "--epochs", "600", "--runs", "1", "--solvers", "course_lib", "gtsam"],
      "600 epochs", None),
     (["grading.py", "--n", "1"], "ratio of medians kit / plain", None),
+    (["gnss_ins.py", "--epochs", "40", "--outages", "10"], "agreement kit vs GTSAM", None),
 ]
 
 

@@ -197,3 +197,20 @@ def test_bad_input_names_the_quantity():
         pre.PreintegrationParams(accel_cov=-1.0, gyro_cov=1.0)
     with pytest.raises(ValueError, match="omega_body_radps"):
         m.integrate_many(np.zeros((4, 3)), np.zeros((3, 3)), 0.01)
+
+
+def test_so3_maps_on_stacks_equal_the_single_vector_path():
+    phis = np.random.default_rng(3).normal(size=(6, 3)) * np.array([[1.0], [1e-6], [2.0], [0.1], [3.0], [1e-10]])
+    for fn in (so3_exp, so3_right_jacobian, so3_right_jacobian_inv):
+        np.testing.assert_allclose(fn(phis), np.stack([fn(p) for p in phis]), atol=1e-14)
+    np.testing.assert_allclose(so3_log(so3_exp(phis)), np.stack([so3_log(so3_exp(p)) for p in phis]), atol=1e-14)
+
+
+def test_tangent_terms_on_stacks_equal_the_single_sample_path():
+    rng = np.random.default_rng(0)
+    th = rng.normal(size=(5, 3)) * np.array([[1.0], [1e-3], [0.3], [1e-7], [2.0]])
+    w = rng.normal(size=(5, 3))
+    stacked = pre.tangent_terms(th, w)
+    for k in range(5):
+        for a, b in zip(stacked, pre.tangent_terms(th[k], w[k])):
+            np.testing.assert_allclose(a[k], b, rtol=1e-12, atol=1e-14)

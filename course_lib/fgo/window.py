@@ -15,7 +15,7 @@ from .gnss_graph import GnssFgoConfig, build_gnss_graph
 from .layout import FgoError, StateLayout, StateViews
 from .solve import FgoResult, Status, check_graph_jacobian, solve
 
-__all__ = ["SlidingWindowResult", "sliding_window", "marginalize_oldest", "weak_sigmas"]
+__all__ = ["SlidingWindowResult", "sliding_window", "marginalize_oldest", "weak_sigmas", "summarize_windows", "slide"]
 
 
 @dataclass
@@ -117,6 +117,25 @@ def _summary(not_conv: list, N: int, first: int, max_iter: int) -> tuple:
                     f"meeting the tolerances (first at epoch {not_conv[0][0]}; max_iter={max_iter}){late}")
 
 
+def slide(G_full: FactorGraph, Xw: np.ndarray, x_new: np.ndarray, window: int, start: int, prior,
+          marginalize: bool = True) -> tuple:
+    """Append the new epoch's warm start x_new to the window's states Xw; when that makes the window
+    longer than `window`, the oldest epoch leaves: folded into the prior on the next one
+    (marginalize_oldest) or dropped. Returns (Xw, start, prior, left): left is the state that left
+    (None if none), start the window's first epoch."""
+    Xw, left = np.vstack([Xw, x_new]), None
+    if Xw.shape[0] > window:
+        left = Xw[0]
+        if marginalize:
+            prior = marginalize_oldest(G_full, start, Xw[0:2], prior)
+        start, Xw = start + 1, Xw[1:]
+    return Xw, start, prior, left
+
+
+summarize_windows = _summary
+"""(status, message) of a sliding-window run, for every window solver of the kit."""
+
+
 def _start(meas, prior, nx: int) -> tuple:
     """(prior checked, first epoch): with a prior the window starts at epoch 0; without one at the
     first epoch that epoch-wise WLS can solve (N if none), as the EKF starts from its first fix."""
@@ -194,13 +213,9 @@ def sliding_window(meas: gnss.GnssMeasurements, window: int, config: GnssFgoConf
             x_new = _predict_state(Xw[-1], layout, meas.t_s[k] - meas.t_s[k - 1])
             if (k - 1) in jumps:
                 x_new[bias_idx] = X_init[k, bias_idx]
-            Xw = np.vstack([Xw, x_new])
-            if Xw.shape[0] > W:  # the oldest epoch leaves the window
-                lagged[start] = Xw[0]
-                if marginalize:
-                    prior = marginalize_oldest(G_full, start, Xw[0:2], prior)
-                start += 1
-                Xw = Xw[1:]
+            Xw, start, prior, left = slide(G_full, Xw, x_new, W, start, prior, marginalize)
+            if left is not None:  # the oldest epoch left the window
+                lagged[start - 1] = left
         G = G_full.window(start, k)
         if prior is not None:
             G.add_prior(0, "all", prior[0], prior[1], name="marginal prior")
