@@ -417,7 +417,8 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
                     sigma_bg0_radps: float | None = None, sigma_clock0_m: float = 100.0,
                     sigma_drift0_mps: float = 10.0, clock_bias_psd_m2ps: float = 10.0,
                     clock_drift_psd_m2ps3: float = 1.0, use_doppler: bool = True, cov_rate_hz: float = 10.0,
-                    q_scale: float = 1.0, earth: str | None = None) -> GnssInsResult:
+                    q_scale: float = 1.0, earth: str | None = None, loss=None, loss_k: float | None = None,
+                    gate_probability: float | None = None) -> GnssInsResult:
     """Tightly coupled error-state GNSS/INS EKF: every pseudorange (and Doppler) updates the INS errors.
 
     State dx = [dp, dv, dpsi, db_a, db_g (the 15 of closed_loop), db_clk (one per system) [m],
@@ -429,7 +430,9 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
     and the update is the KF's with z = r; then the feedback of closed_loop, and b_s -= db_s, d -= dd.
     Unlike the loosely coupled filters it needs no fix: one or two satellites still update it.
     Clock process: b' = d + w_b, d' = w_d with PSDs clock_bias_psd_m2ps, clock_drift_psd_m2ps3. The
-    IMU samples must include every epoch of meas (as for closed_loop); no outlier gate.
+    IMU samples must include every epoch of meas (as for closed_loop). Outliers (kalman's robust
+    update, per row u_i = r_i / sqrt(S_ii)): loss ("huber", "cauchy", any course_lib.robust.Loss of the
+    factor graph; width loss_k); gate_probability drops rows with u_i^2 > chi2_gate(probability, 1).
     """
     if not isinstance(imu_meas, ins.ImuMeasurements):
         raise TypeError(f"imu_meas must be a course_lib.ins.ImuMeasurements, got {type(imu_meas).__name__}")
@@ -450,6 +453,7 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
     C = geodesy.rot_enu_ecef(origin[0], origin[1])          # ENU <- ECEF; d p_ecef = C^T d p_enu
     clock_b, clock_d = _initial_clock(meas, initial, origin, n_sys, C)
     qb, qd = float(clock_bias_psd_m2ps), float(clock_drift_psd_m2ps3)
+    gate = None if gate_probability is None else kalman.chi2_gate(gate_probability, 1)
 
     def clock_model(dt):
         F = np.zeros((n_sys + 1, n_sys + 1))
@@ -461,9 +465,7 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
         return F, Q
 
     n = meas.n_epochs
-    out = _Recorder(n, nx)
-    clocks = np.zeros((n, n_sys + 1))
-    residual = np.full(n, np.nan)
+    out, clocks, residual = _Recorder(n, nx), np.zeros((n, n_sys + 1)), np.full(n, np.nan)
     for j in range(n):
         if j > 0:
             dt = float(meas.t_s[j] - meas.t_s[j - 1])
@@ -475,7 +477,7 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
         used = r.size > 0
         if used:
             residual[j] = float(np.mean(np.abs(r[:rows_pr]))) if rows_pr else np.nan
-            kf.update(r, H=H, R=Rm)
+            kf.update(r, H=H, R=Rm, gate=gate, loss=loss, loss_k=loss_k)
             core.feedback(kf.x)
             clock_b, clock_d = clock_b - kf.x[15:15 + n_sys], clock_d - kf.x[-1]
             kf.x = np.zeros(nx)
@@ -484,7 +486,8 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
         clocks[j] = np.r_[clock_b, clock_d]
     fixes_like = GnssFixes(np.asarray(meas.t_s, float).copy(), np.zeros((n, 3)), np.zeros((n, 3, 3)), origin)
     res = out.result(fixes_like, "tight", dict(cov_rate_hz=cov_rate_hz, q_scale=q_scale, imu=imu.name,
-                                              earth=core.earth, use_doppler=use_doppler))
+                                              earth=core.earth, use_doppler=use_doppler, loss=loss, loss_k=loss_k,
+                                              gate_probability=gate_probability))
     res.config.update(clock_m=clocks, mean_abs_pr_residual_m=residual)
     return res
 

@@ -1,7 +1,7 @@
 """GNSS/INS factor graph with the full navigation state per GNSS epoch (floor 2b).
 
-Derived in notebooks/17_integrated_navigation_fgo.ipynb; measured against GTSAM in
-benchmarks/gnss_ins.py.
+Built on the preintegration of course_lib.preintegration and the factor-graph machinery of
+course_lib.fgo (notebooks/12_factor_graphs.ipynb); measured against GTSAM in benchmarks/gnss_ins.py.
 
 State of epoch k (course_lib.fgo.StateLayout, 15 numbers, loosely coupled):
 

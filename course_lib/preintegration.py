@@ -1,7 +1,7 @@
 """IMU preintegration on the manifold (Forster, Carlone, Dellaert & Scaramuzza, T-RO 2017) (floor 2b).
 
-Derived in notebooks/17_integrated_navigation_fgo.ipynb; used by the GNSS/INS factor graph
-(course_lib.gnss_ins_graph).
+Follows Forster et al. (2017) and GTSAM's TangentPreintegration; tested against GTSAM in
+tests/test_preintegration.py and used by the GNSS/INS factor graph (course_lib.gnss_ins_graph).
 
 Between two states i and j the IMU samples (f_k, w_k, dt_k), k = i..j-1, are summarised once, in
 the body frame of state i, independently of the states themselves:

@@ -199,3 +199,28 @@ def test_error_state_matrix_matches_finite_differences_of_the_mechanization():
     # the couplings the filter lives on: tilt -> velocity (g dt) and gyro bias -> attitude (-R dt)
     np.testing.assert_allclose(Phi_fd[3:6, 6:9], Phi[3:6, 6:9], rtol=0.02, atol=1e-3)
     np.testing.assert_allclose(Phi_fd[6:9, 12:15], Phi[6:9, 12:15], rtol=0.02, atol=1e-4)
+
+
+def test_tightly_coupled_robust_options_resist_pseudorange_outliers():
+    """Three satellites' pseudoranges carry +60 m (a reflected signal) between 20 and 35 s: the TC EKF
+    with Huber or Cauchy (the factor graph's loss objects) or a 99.9 % gate keeps its position error
+    below half of the plain least-squares update's, and reports the settings it ran with."""
+    sc = scenarios.open_sky(seed=11, duration_s=40.0)
+    imu = ins.Imu.consumer_mems()
+    m = sc.imu_stream(imu)
+    init = ins.initial_state_from(sc.trajectory)
+    bad = sc.meas.copy()
+    window = (20.0, 35.0)
+    inside = gnss_ins.in_outage(bad.t_s, window)
+    svs = np.unique(bad.sv[np.isfinite(bad.pr_m)])[:3]
+    rows = inside[bad.epoch] & np.isin(bad.sv, svs)
+    bad.pr_m[rows] += 60.0
+    truth = sc.meas.truth_pos_ecef_m
+    err = {}
+    for name, kw in [("l2", {}), ("huber", dict(loss="huber")), ("cauchy", dict(loss="cauchy")),
+                     ("gate", dict(gate_probability=0.999))]:
+        res = gnss_ins.tightly_coupled(m, bad, init, imu, **kw)
+        err[name] = gnss.horizontal_errors_m(res.pos_ecef_m, truth)[inside].max()
+        assert res.config["loss"] == kw.get("loss") and res.config["gate_probability"] == kw.get("gate_probability")
+    for name in ("huber", "cauchy", "gate"):
+        assert err[name] < 0.5 * err["l2"], err

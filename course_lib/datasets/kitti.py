@@ -6,7 +6,7 @@ the IMU frame, x forward, y left, z up: about 470 s at 100 Hz), ``KittiEquivBias
 (the body-to-IMU pose and the noise sigmas the example uses) and ``KittiGps_converted.txt`` (GPS
 positions [m] in a local level frame, z up, about 1 Hz). They are read from the installed wheel,
 never copied, and verified against the SHA-256 of the copies the kit was tested on (gtsam 4.3.0).
-Used in notebooks/17_integrated_navigation_fgo.ipynb and benchmarks/gnss_ins.py.
+Used by benchmarks/gnss_ins.py and tests/test_gnss_ins_graph.py.
 
 Source: A. Geiger, P. Lenz, C. Stiller, R. Urtasun, "Vision meets Robotics: The KITTI Dataset",
 IJRR 2013 (CC BY-NC-SA 3.0), as converted by the GTSAM authors (BSD).
