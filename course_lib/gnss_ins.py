@@ -27,7 +27,9 @@ Closed loop (error state, fed back): 15 error states (estimate minus truth)
                                      turn-on bias is constant, the Gauss-Markov part and the rate
                                      random walk of course_lib.imu wander)
 
-discretised every 1/cov_rate_hz seconds as Phi = I + F dt + (F dt)^2/2, Q = G Qc G^T dt with the
+(the flat-Earth model, error_state_matrix; under the round-Earth mechanization F is Groves'
+local-level model of course_lib.ins_error_model, which adds the Earth rate, transport rate,
+Coriolis and gravity terms) discretised every 1/cov_rate_hz seconds as Phi = I + F dt + (F dt)^2/2, Q = G Qc G^T dt with the
 IMU's noise densities. At each GNSS epoch: z = p_INS - p_GNSS = [I 0 0 0 0] dx + v, update, then
 feedback: p -= dp, v -= dv, R <- exp(-[dpsi]x) R, b_hat -= db (the estimated biases are
 subtracted from the raw IMU data from then on) and dx is reset to zero. The IMU is corrected with
@@ -46,6 +48,7 @@ import numpy as np
 
 from . import geodesy, gnss, ins, kalman
 from ._validate import as_array, positive
+from .ins_error_model import error_state_matrix_earth
 
 
 @dataclass
@@ -389,7 +392,7 @@ class InsErrorCore:
             dt = float(t[a0 + b] - t[a0 + a])
             R_hat = 0.5 * (R_all[a] + R_all[b])
             Fc = np.zeros((n, n))
-            Fc[:15, :15] = error_state_matrix(R_hat, R_hat @ f_mid[a:b].mean(axis=0))
+            Fc[:15, :15] = self.F(R_hat, f_mid[a:b].mean(axis=0), sol.pos_enu_m[a], sol.vel_enu_mps[a])
             Q = np.zeros((n, n))
             Q[3:15, 3:15] = np.diag(self.qc) * dt
             if extra is not None:
@@ -399,6 +402,16 @@ class InsErrorCore:
             kf.predict(F=np.eye(n) + A + 0.5 * A @ A, Q=Q)
         self.state = ins.NavState.trusted(sol.pos_enu_m[-1].copy(), sol.vel_enu_mps[-1].copy(),
                                           sol.att_rpy_rad[-1].copy(), sol.quat[-1].copy())
+
+    def F(self, R_hat, f_body_mps2, pos_enu_m, vel_enu_mps) -> np.ndarray:
+        """The 15x15 error-state matrix: Groves' local-level model with the Earth rate, transport rate,
+        Coriolis and gravity terms (course_lib.ins_error_model) under the round-Earth mechanization,
+        the flat-Earth error_state_matrix under the flat one. The n0 frame stands in for the local
+        frame (they differ by distance / R_earth: 1.6e-4 rad at 1 km)."""
+        if self.earth != "round":
+            return error_state_matrix(R_hat, R_hat @ f_body_mps2)
+        lat = math.radians(self.origin[0]) + float(pos_enu_m[1]) / geodesy.WGS84_A_M
+        return error_state_matrix_earth(lat, self.origin[2] + float(pos_enu_m[2]), vel_enu_mps, R_hat, f_body_mps2)
 
     def feedback(self, dx):
         """Apply the error estimate dx[:15] (estimate minus truth) to the INS and the bias estimates."""
