@@ -27,7 +27,9 @@ Closed loop (error state, fed back): 15 error states (estimate minus truth)
                                      turn-on bias is constant, the Gauss-Markov part and the rate
                                      random walk of course_lib.imu wander)
 
-discretised every 1/cov_rate_hz seconds as Phi = I + F dt + (F dt)^2/2, Q = G Qc G^T dt with the
+(the flat-Earth model, error_state_matrix; under the round-Earth mechanization F is Groves'
+local-level model of course_lib.ins_error_model, which adds the Earth rate, transport rate,
+Coriolis and gravity terms) discretised every 1/cov_rate_hz seconds as Phi = I + F dt + (F dt)^2/2, Q = G Qc G^T dt with the
 IMU's noise densities. At each GNSS epoch: z = p_INS - p_GNSS = [I 0 0 0 0] dx + v, update, then
 feedback: p -= dp, v -= dv, R <- exp(-[dpsi]x) R, b_hat -= db (the estimated biases are
 subtracted from the raw IMU data from then on) and dx is reset to zero. The IMU is corrected with
@@ -46,6 +48,7 @@ import numpy as np
 
 from . import geodesy, gnss, ins, kalman
 from ._validate import as_array, positive
+from .ins_error_model import error_state_matrix_earth
 
 
 @dataclass
@@ -389,7 +392,7 @@ class InsErrorCore:
             dt = float(t[a0 + b] - t[a0 + a])
             R_hat = 0.5 * (R_all[a] + R_all[b])
             Fc = np.zeros((n, n))
-            Fc[:15, :15] = error_state_matrix(R_hat, R_hat @ f_mid[a:b].mean(axis=0))
+            Fc[:15, :15] = self.F(R_hat, f_mid[a:b].mean(axis=0), sol.pos_enu_m[a], sol.vel_enu_mps[a])
             Q = np.zeros((n, n))
             Q[3:15, 3:15] = np.diag(self.qc) * dt
             if extra is not None:
@@ -399,6 +402,16 @@ class InsErrorCore:
             kf.predict(F=np.eye(n) + A + 0.5 * A @ A, Q=Q)
         self.state = ins.NavState.trusted(sol.pos_enu_m[-1].copy(), sol.vel_enu_mps[-1].copy(),
                                           sol.att_rpy_rad[-1].copy(), sol.quat[-1].copy())
+
+    def F(self, R_hat, f_body_mps2, pos_enu_m, vel_enu_mps) -> np.ndarray:
+        """The 15x15 error-state matrix: Groves' local-level model with the Earth rate, transport rate,
+        Coriolis and gravity terms (course_lib.ins_error_model) under the round-Earth mechanization,
+        the flat-Earth error_state_matrix under the flat one. The n0 frame stands in for the local
+        frame (they differ by distance / R_earth: 1.6e-4 rad at 1 km)."""
+        if self.earth != "round":
+            return error_state_matrix(R_hat, R_hat @ f_body_mps2)
+        lat = math.radians(self.origin[0]) + float(pos_enu_m[1]) / geodesy.WGS84_A_M
+        return error_state_matrix_earth(lat, self.origin[2] + float(pos_enu_m[2]), vel_enu_mps, R_hat, f_body_mps2)
 
     def feedback(self, dx):
         """Apply the error estimate dx[:15] (estimate minus truth) to the INS and the bias estimates."""
@@ -417,7 +430,8 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
                     sigma_bg0_radps: float | None = None, sigma_clock0_m: float = 100.0,
                     sigma_drift0_mps: float = 10.0, clock_bias_psd_m2ps: float = 10.0,
                     clock_drift_psd_m2ps3: float = 1.0, use_doppler: bool = True, cov_rate_hz: float = 10.0,
-                    q_scale: float = 1.0, earth: str | None = None) -> GnssInsResult:
+                    q_scale: float = 1.0, earth: str | None = None, loss=None, loss_k: float | None = None,
+                    gate_probability: float | None = None) -> GnssInsResult:
     """Tightly coupled error-state GNSS/INS EKF: every pseudorange (and Doppler) updates the INS errors.
 
     State dx = [dp, dv, dpsi, db_a, db_g (the 15 of closed_loop), db_clk (one per system) [m],
@@ -429,7 +443,9 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
     and the update is the KF's with z = r; then the feedback of closed_loop, and b_s -= db_s, d -= dd.
     Unlike the loosely coupled filters it needs no fix: one or two satellites still update it.
     Clock process: b' = d + w_b, d' = w_d with PSDs clock_bias_psd_m2ps, clock_drift_psd_m2ps3. The
-    IMU samples must include every epoch of meas (as for closed_loop); no outlier gate.
+    IMU samples must include every epoch of meas (as for closed_loop). Outliers (kalman's robust
+    update, per row u_i = r_i / sqrt(S_ii)): loss ("huber", "cauchy", any course_lib.robust.Loss of the
+    factor graph; width loss_k); gate_probability drops rows with u_i^2 > chi2_gate(probability, 1).
     """
     if not isinstance(imu_meas, ins.ImuMeasurements):
         raise TypeError(f"imu_meas must be a course_lib.ins.ImuMeasurements, got {type(imu_meas).__name__}")
@@ -450,6 +466,7 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
     C = geodesy.rot_enu_ecef(origin[0], origin[1])          # ENU <- ECEF; d p_ecef = C^T d p_enu
     clock_b, clock_d = _initial_clock(meas, initial, origin, n_sys, C)
     qb, qd = float(clock_bias_psd_m2ps), float(clock_drift_psd_m2ps3)
+    gate = None if gate_probability is None else kalman.chi2_gate(gate_probability, 1)
 
     def clock_model(dt):
         F = np.zeros((n_sys + 1, n_sys + 1))
@@ -461,9 +478,7 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
         return F, Q
 
     n = meas.n_epochs
-    out = _Recorder(n, nx)
-    clocks = np.zeros((n, n_sys + 1))
-    residual = np.full(n, np.nan)
+    out, clocks, residual = _Recorder(n, nx), np.zeros((n, n_sys + 1)), np.full(n, np.nan)
     for j in range(n):
         if j > 0:
             dt = float(meas.t_s[j] - meas.t_s[j - 1])
@@ -475,7 +490,7 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
         used = r.size > 0
         if used:
             residual[j] = float(np.mean(np.abs(r[:rows_pr]))) if rows_pr else np.nan
-            kf.update(r, H=H, R=Rm)
+            kf.update(r, H=H, R=Rm, gate=gate, loss=loss, loss_k=loss_k)
             core.feedback(kf.x)
             clock_b, clock_d = clock_b - kf.x[15:15 + n_sys], clock_d - kf.x[-1]
             kf.x = np.zeros(nx)
@@ -484,7 +499,8 @@ def tightly_coupled(imu_meas: ins.ImuMeasurements, meas: gnss.GnssMeasurements, 
         clocks[j] = np.r_[clock_b, clock_d]
     fixes_like = GnssFixes(np.asarray(meas.t_s, float).copy(), np.zeros((n, 3)), np.zeros((n, 3, 3)), origin)
     res = out.result(fixes_like, "tight", dict(cov_rate_hz=cov_rate_hz, q_scale=q_scale, imu=imu.name,
-                                              earth=core.earth, use_doppler=use_doppler))
+                                              earth=core.earth, use_doppler=use_doppler, loss=loss, loss_k=loss_k,
+                                              gate_probability=gate_probability))
     res.config.update(clock_m=clocks, mean_abs_pr_residual_m=residual)
     return res
 
