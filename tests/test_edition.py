@@ -10,9 +10,7 @@ student test suite passes in the edition."""
 from __future__ import annotations
 
 import ast
-import importlib
 import re
-import importlib.util
 import json
 import os
 import secrets
@@ -35,69 +33,27 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 import edition  # noqa: E402
 
-KEY_NAMES = ("_reference", "reference", "undistortion_candidates", "ASSIGNMENT2")
-
-
-def _key_modules():
-    """The modules that may hold Assignment 2's answer key: course_lib's checks of it (where it lived),
-    and any instructor-side Python file under tools/ or solutions/ that defines one of KEY_NAMES."""
-    found = []
-    try:
-        found.append(importlib.import_module("course_lib.checks_assignment2"))
-    except ImportError:
-        pass
-    for path in sorted([*(ROOT / "tools").glob("*.py"), *(ROOT / "solutions").rglob("*.py")]):
-        if path.name == "edition.py" or not any(n in path.read_text(encoding="utf-8") for n in KEY_NAMES):
-            continue
-        spec = importlib.util.spec_from_file_location(f"_key_{path.stem}", path)
-        module = importlib.util.module_from_spec(spec)
-        try:
-            spec.loader.exec_module(module)
-        except Exception:  # a tool that needs its command line: not a key
-            continue
-        found.append(module)
-    return found
-
-
 def assignment2_key() -> tuple[list[float], list[np.ndarray], list[str]]:
-    """(every expected number, the matrices, where they came from) of Assignment 2's auto-graded parts:
-    Q1(1) Z, Q1(2) Z_max, both accepted Q2(2) pixels (and their normalized points), K, the Q2(3) points
-    and the Q2(4) transformed points."""
-    data = reference = candidates = None
-    sources = []
-    for module in _key_modules():
-        d = getattr(module, "ASSIGNMENT2", None)
-        r = getattr(module, "_reference", None) or getattr(module, "reference", None)
-        c = getattr(module, "undistortion_candidates", None)
-        if isinstance(d, dict) and data is None:
-            data = d
-        if callable(r) and reference is None:
-            reference, sources = r, sources + [f"{module.__name__}.{r.__name__}"]
-        if callable(c) and candidates is None:
-            candidates, sources = c, sources + [f"{module.__name__}.undistortion_candidates"]
-    if data is None or (reference is None and candidates is None):
-        pytest.fail("no answer key of Assignment 2 found on the instructor side (course_lib.checks_assignment2, "
-                    "tools/, solutions/): the edition cannot be checked against it")
-    K = camera.intrinsic_matrix(data["fu_px"], data["fv_px"], data["du_px"], data["dv_px"])
-    pixels = []
-    if reference is not None:
-        K_ref, exact, once = reference("either")
-        K = np.asarray(K_ref, dtype=float)
-        pixels += [np.asarray(exact, float), np.asarray(once, float)]
-    if candidates is not None:
-        c = candidates(data["uv_observed_px"], K, data["k"], data["p"])
-        pixels += [np.asarray(c[n], float) for n in ("exact", "once")]
-        normalized = [np.asarray(c[n], float) for n in ("normalized_exact", "normalized_once") if n in c]
-    else:
-        normalized = [camera.pixel_to_normalized(uv, K) for uv in pixels]
-    d_px = abs(data["uv_left_px"][data["baseline_axis"]] - data["uv_right_px"][data["baseline_axis"]])
-    depths = [float(camera.stereo_depth(d_px, data["focal_px"], data["baseline_m"])),
-              float(camera.max_depth(data["focal_px"], data["baseline_m"], data["min_disparity_px"]))]
-    points = [camera.back_project(uv, data["depth_m"], K) for uv in pixels]
-    moved = [camera.transform(P, data["R"], data["t_m"]) for P in points]
-    values = depths + [float(v) for a in (*pixels, *normalized, *points, *moved) for v in np.ravel(a)
-                       if float(v) != round(float(v))]   # a whole number (Z = the given depth) is data, not key
-    return values, [K, *pixels, *points, *moved], sources
+    """(every expected number, the matrices, where they came from) of Assignment 2's auto-graded parts,
+    from the instructor-side key (solutions/assignment2/key.py) through the grader's own verdicts
+    (tools/grading_verdicts.py): Q1(1) Z and Q1(2) Z_max first, then both accepted Q2(2) pixels, K,
+    the Q2(3) points and the Q2(4) transformed points."""
+    import grading_verdicts
+
+    key_dir = ROOT / "solutions" / "assignment2"
+    expected = grading_verdicts.Assignment2(grading_verdicts.load_key(key_dir)).expected()
+    order = ("Q1(1)", "Q1(2)", "Q2(2)", "Q2(3)", "Q2(4)")
+    assert sorted(expected) == sorted(order), f"the key's parts changed: {sorted(expected)}"
+    K = np.asarray(expected["Q2(3)"][0], dtype=float)   # built from the given focal lengths: a matrix to look for
+    pixels = [np.asarray(uv, dtype=float) for uv in expected["Q2(2)"]]
+    normalized = [camera.pixel_to_normalized(uv, K) for uv in pixels]   # the Q2(2) working points
+    points = [np.asarray(P, dtype=float) for P in expected["Q2(3)"][1:]]
+    moved = [np.asarray(P, dtype=float) for P in expected["Q2(4)"]]
+    values = [float(v) for v in (*expected["Q1(1)"], *expected["Q1(2)"])]
+    values += [float(v) for a in (*pixels, *normalized, *points, *moved) for v in np.ravel(a)
+               if float(v) != round(float(v))]   # a whole number (Z = the given depth) is data, not key
+    matrices = [K, *pixels, *points, *moved]
+    return values, matrices, [f"{key_dir.relative_to(ROOT)}/key.py via tools/grading_verdicts.py"]
 
 
 def solution_cells() -> list[tuple[str, list[str]]]:
@@ -201,12 +157,8 @@ def key_hits(target: Path, values, matrices) -> list[tuple[str, str]]:
 def test_no_expected_value_of_assignment2_is_anywhere_in_the_edition(built):
     target, _ = built
     values, matrices, sources = assignment2_key()
-    assert len(values) >= 20 and sources, "the key gave too few values to scan for"
+    assert len(values) >= 16 and sources, "the key gave too few values to scan for"  # 2 depths, 16 coordinates
     found = key_hits(target, values, matrices)
-    in_course_lib_key = [f for f in found if f[0].split("/")[-1] == "checks_assignment2.py"]
-    if found and found == in_course_lib_key and any(s.startswith("course_lib.") for s in sources):
-        pytest.xfail(f"the answer key still lives in course_lib/checks_assignment2.py (to move to the instructor "
-                     f"side), and its text shows {sorted({h for _, h in found})}: the edition is not clean until it moves")
     assert found == [], f"expected values of Assignment 2 (key from {sources}) found in the edition: {found[:10]}"
 
 
@@ -254,7 +206,7 @@ def test_practice_solutions_come_as_separate_notebooks_only_when_asked(tmp_path)
     assert "yourturn.check(" in text and "..." in text   # the exercise as posed, then its solution
     assert not (target / "solutions" / "assignment2").exists()
     values, matrices, _ = assignment2_key()
-    assert [h for h in key_hits(target, values, matrices) if "checks_assignment2" not in h[0]] == []
+    assert key_hits(target, values, matrices) == []
 
 
 def test_the_build_is_deterministic(built, tmp_path):
