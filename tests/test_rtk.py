@@ -161,12 +161,14 @@ def test_baseline_reading(baseline):
 @pytest.mark.data
 @pytest.mark.parametrize("solver", [rtk.rtk_ekf, rtk.rtk_fgo])
 def test_baseline_fix_rate_and_errors(baseline, solver):
-    """Targets: fix rate >= 95 %, fixed epochs <= 2 cm mean 3D error, float <= 0.15 m (RTKLIB:
-    99.1 %, 0.008 m, 0.101 m)."""
+    """Targets: validated fix rate >= 90 % with no wrong fix (> 10 cm), fixed epochs <= 2 cm mean 3D
+    error, float <= 0.15 m (RTKLIB: 99.1 % of its 115 epochs, 0.008 m, 0.101 m). The epochs not
+    fixed say why: GDOP above 30 (RTKLIB refuses those too) or ambiguities not yet locked."""
     res = solver(baseline)
     truth = baseline.truth_pos_ecef_m
     assert res.converged, res.message
-    assert res.fix_rate >= 0.95
+    assert res.fix_rate >= 0.90 and res.wrong_fixes(truth) == 0
+    assert set(res.fix_status[~res.fixed]) <= {"gdop", "satellites"}
     assert np.nanmean(res.errors_3d_m(truth, "fixed")) <= 0.02
     assert np.nanmean(res.errors_3d_m(truth, "float")) <= 0.15
 
@@ -278,7 +280,7 @@ def test_sliding_window_newest_epoch_equals_ekf(baseline):
     assert w10.converged, w10.message
     assert np.nanmax(np.linalg.norm(w10.x_float[:, :3] - ekf.x_float[:, :3], axis=1)) < 1e-3
     assert np.nanmax(np.linalg.norm(w3.x_float[:, :3] - w10.x_float[:, :3], axis=1)) < 1e-3
-    assert w10.fix_rate >= 0.95
+    assert w10.fix_rate >= 0.90 and w10.wrong_fixes(baseline.truth_pos_ecef_m) == 0
 
 
 def test_window_bad_input(baseline=None):
@@ -343,3 +345,108 @@ def test_graphs_say_why_they_stopped():
     assert not short.converged and short.status is Status.MAX_ITER and "without passing" in short.message
     with pytest.raises(ValueError, match="tol"):
         rtk.rtk_fgo(m, tol=-1.0)
+
+
+# ---- validation of fixes ------------------------------------------------------------------------
+
+@pytest.mark.data
+def test_gdop_limit_refuses_bad_geometry(baseline):
+    """The epochs of GDOP above 30 are refused ("gdop"); with the limit lifted they are fixed and
+    their Up errors reach centimetres beyond the rest (the reason RTKLIB refuses them)."""
+    truth = baseline.truth_pos_ecef_m
+    ok = rtk.rtk_fgo(baseline)
+    bad = ok.fix_status == "gdop"
+    assert 3 <= bad.sum() <= 10 and not ok.fixed[bad].any()
+    loose = rtk.rtk_fgo(baseline, max_gdop=1e9)
+    assert loose.fixed[bad].all()
+    e = loose.errors_3d_m(truth, "fixed")
+    assert np.nanmean(e[bad]) > 3 * np.nanmean(e[ok.fixed])
+
+
+def test_gdop_of_a_planted_geometry():
+    """GDOP: five satellites spread over the sky against five bunched in one direction."""
+    el = np.radians([80, 30, 30, 30, 30])
+    az = np.radians([0, 0, 90, 180, 270])
+    los = np.column_stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)])
+    spread = rtk.gdop(los, np.zeros(5))
+    bunched = rtk.gdop(los[[1]] + 1e-3 * np.random.default_rng(1).standard_normal((5, 3)), np.zeros(5))
+    assert 1.0 < spread < 5.0 and bunched > 30.0
+    assert rtk.gdop(los[:3], np.zeros(3)) == np.inf
+
+
+@pytest.mark.data
+def test_planted_wrong_integers_fail_the_chi_square_test(baseline):
+    """At a fixed epoch of the real baseline: the integers LAMBDA found pass every test; the same
+    vector with one DD ambiguity off by one cycle fails the chi-square test of the fixed residuals
+    and leaves the epoch float."""
+    from course_lib.rtk.fgo import arcs_of
+    m = baseline
+    cfg = rtk.RtkConfig()
+    res = rtk.rtk_fgo(m)
+    k = 60
+    assert res.fixed[k]
+    use, _, arc, _ = arcs_of(m, cfg)
+    idx = np.flatnonzero(use[k])
+    # the DD integers of epoch k from the fixed position, and SD ambiguities with D a_sd = them
+    lam = rtk.WAVELENGTH_L1_M
+    h, _ = rtk.sd_ranges(m, k, idx, res.x[k, :3])
+    sd_phi = lam * rtk.single_difference(m.phase_rover_cyc[k, idx], m.phase_base_cyc[k, idx])
+    D, others = rtk.dd_operator(m.system[idx], rtk.reference_satellites(m.system[idx], m.el_deg[k, idx]))
+    a_true = np.round(D @ (sd_phi - h) / lam)
+    a_sd = np.zeros(idx.size)
+    a_sd[others] = a_true
+    obs = rtk.dd_observation(m, k, idx, res.x[k, :3], a_sd, sigma_phase_m=cfg.sigma_phase_m,
+                             sigma_pr_m=cfg.sigma_pr_m, use_code=False)
+    n, x0 = idx.size, res.x[k]
+    args = (x0, np.eye(6) * 1e-4, a_sd, np.eye(n) * 1e-4, np.zeros((6, n)), cfg)
+    good, _, _ = rtk.fix_epoch(obs, *args, a_fixed_given=a_true)
+    assert good.fixed and good.status == "fixed" and good.chi2 < good.chi2_limit
+    wrong = a_true.copy()
+    wrong[0] += 1.0
+    bad, xb, _ = rtk.fix_epoch(obs, *args, a_fixed_given=wrong)
+    assert not bad.fixed and bad.status == "chi-square" and bad.chi2 > 10 * bad.chi2_limit
+    np.testing.assert_array_equal(xb, x0)
+
+
+def test_validation_tests_in_order():
+    """Each test can refuse a fix and names itself: too few eligible satellites (AR elevation mask,
+    lock count), the ratio test, the failure-rate option; a clean fix passes all."""
+    from course_lib.scenarios_rtk import rtk_scenario
+    m = rtk_scenario(4, duration_s=20.0, canyon=False).rtk
+    ok = rtk.rtk_ekf(m)
+    assert ok.fixed[-5:].all() and ok.wrong_fixes(m.truth_pos_ecef_m) == 0
+    assert set(ok.fix_status) <= {"fixed", "satellites", "ratio", "chi-square"}
+    assert (ok.fix_status[:4] == "satellites").all()              # locked < 5 epochs
+    high = rtk.rtk_ekf(m, ar_elevation_mask_deg=89.0)
+    assert not high.fixed.any() and (high.fix_status == "satellites").all()
+    strict = rtk.rtk_ekf(m, ratio_threshold=1e12)
+    assert not strict.fixed.any() and "ratio" in set(strict.fix_status)
+    # float ambiguities exactly at the true integers (ratio infinite) but imprecise (0.3 cycles):
+    # the ratio test passes, the failure-rate test from their covariance refuses
+    k = 5
+    idx = np.flatnonzero(m.usable(15.0)[k])
+    a_sd = m.truth_sd_ambiguity[k, idx]
+    obs = rtk.dd_observation(m, k, idx, m.truth_pos_ecef_m[k], a_sd, sigma_phase_m=0.003, sigma_pr_m=0.3,
+                             use_code=False)
+    x0 = np.r_[m.truth_pos_ecef_m[k], 0, 0, 0]
+    args = (obs, x0, np.eye(6), a_sd, np.eye(idx.size) * 0.09, np.zeros((6, idx.size)))
+    assert rtk.fix_epoch(*args, rtk.RtkConfig())[0].status == "fixed"
+    ff = rtk.fix_epoch(*args, rtk.RtkConfig(max_fail_rate=1e-3))[0]
+    assert ff.status == "failure rate" and ff.fail_rate > 0.1 and ff.ratio == np.inf
+    with pytest.raises(ValueError, match="max_fail_rate"):
+        rtk.RtkConfig(max_fail_rate=2.0)
+
+
+def test_bootstrap_failure_rate():
+    """Integer bootstrapping's failure rate against its definition: one ambiguity of sigma 0.1
+    cycle fails when |e| > 0.5 (2 Phi(-5) = 5.7e-7); against Monte Carlo for a correlated pair."""
+    from scipy.stats import norm
+    assert rtk.bootstrap_failure_rate([0.01]) == pytest.approx(2 * norm.sf(5.0), rel=1e-9)
+    Q = np.array([[0.09, 0.05], [0.05, 0.08]])
+    res = rtk.lambda_search(np.zeros(2), Q)
+    pf = rtk.bootstrap_failure_rate(res.d)
+    g = np.random.default_rng(3)
+    e = g.multivariate_normal(np.zeros(2), Q, 4000)
+    wrong = np.mean([np.any(rtk.lambda_search(x, Q, candidates=1).best != 0) for x in e])
+    assert wrong <= pf + 0.02 and pf < 0.5   # a bound on ILS's failure rate, and a sharp one
+    assert pf - wrong < 0.1

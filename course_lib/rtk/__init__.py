@@ -15,12 +15,13 @@ notebooks/16_rtk_carrier_phase.ipynb.
 
 Data: course_lib.rtk_data (real RINEX base + rover), course_lib.scenarios_rtk (simulated).
 """
-from .ils import LambdaCandidates, decorrelate, lambda_search, ltdl, ratio_test
+from .ils import LambdaCandidates, bootstrap_failure_rate, decorrelate, lambda_search, ltdl, ratio_test
 from .measurements import (FREQ_L1_HZ, WAVELENGTH_L1_M, RtkMeasurements, dd_code_position, dd_covariance,
                            dd_operator, detect_cycle_slips, double_difference, reference_satellites,
                            sd_ranges, sigma_elevation_m, single_difference)
 from .common import RtkConfig, RtkResult, accel_psd_ecef
-from .fixing import DdObservation, AmbiguityFix, conditioned_solution, dd_observation, fix_ambiguities, fix_state
+from .fixing import (FIX_TESTS, AmbiguityFix, DdObservation, FixValidation, ar_eligible, conditioned_solution,
+                     dd_observation, fix_ambiguities, fix_epoch, fix_state, gdop)
 from .ekf import rtk_ekf
-from .fgo import ambiguity_arcs, rtk_fgo
+from .fgo import ambiguity_arcs, lock_counts, rtk_fgo
 from .window import rtk_fgo_window

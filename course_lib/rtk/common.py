@@ -42,13 +42,27 @@ class RtkConfig:
     slip_threshold_m: float = 0.05
     sigma_pos0_m: float = 30.0
     sigma_vel0_mps: float = 10.0
+    max_gdop: float = 30.0
+    min_ar_sats: int = 5
+    min_lock_epochs: int = 5
+    ar_elevation_mask_deg: float = 15.0
+    chi2_alpha: float = 1e-3
+    max_fail_rate: float | None = None
+    hold_var_cyc2: float = 1e-3
 
     def __post_init__(self):
         for name in ("accel_psd_h_m2ps3", "accel_psd_v_m2ps3", "sigma_phase_m", "sigma_pr_m", "sigma_amb0_cyc",
-                     "ratio_threshold", "slip_threshold_m", "sigma_pos0_m", "sigma_vel0_mps"):
+                     "ratio_threshold", "slip_threshold_m", "sigma_pos0_m", "sigma_vel0_mps", "max_gdop",
+                     "min_ar_sats", "min_lock_epochs", "chi2_alpha", "hold_var_cyc2"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if not (isinstance(self.ar_elevation_mask_deg, (int, float)) and -90 <= self.ar_elevation_mask_deg <= 90):
+            raise ValueError(f"ar_elevation_mask_deg must be an elevation in degrees, got {self.ar_elevation_mask_deg!r}")
+        if self.max_fail_rate is not None and not (0 < self.max_fail_rate < 1):
+            raise ValueError(f"max_fail_rate must be None or a probability in (0, 1), got {self.max_fail_rate!r}")
+        if not self.chi2_alpha < 1:
+            raise ValueError(f"chi2_alpha must be a probability in (0, 1), got {self.chi2_alpha!r}")
         robust.get(self.loss, self.loss_k)
 
     @property
@@ -74,7 +88,9 @@ class RtkResult:
 
     x (N, 6): the reported state (fixed where the ambiguities were fixed, float elsewhere; NaN where
     no solution); cov (N, 6, 6) its covariance; x_float (N, 6), cov_float (N, 6, 6): the float
-    solution; fixed (N,) bool; ratio (N,) LAMBDA ratio (NaN where not tried); n_dd (N,) DD phase
+    solution; fixed (N,) bool: a fix that passed every validation test; fix_status (N,) str: "fixed",
+    the validation test that failed (course_lib.rtk.FIX_TESTS) or "no solution"; ratio (N,) LAMBDA
+    ratio (NaN where not tried); n_dd (N,) DD phase
     measurements used; n_fixed (N,) DD ambiguities fixed; slips (N, S) bool, where a new
     ambiguity started. cost: final cost of the factor graph (None for the EKF); converged, status
     (course_lib.optim.Status), message; history: cost per Gauss-Newton iteration (FGO) or None;
@@ -99,6 +115,7 @@ class RtkResult:
     history: list | None = None
     config: dict = field(default_factory=dict)
     time_s: float = float("nan")
+    fix_status: np.ndarray | None = None
 
     @property
     def pos_ecef_m(self) -> np.ndarray:
@@ -112,6 +129,18 @@ class RtkResult:
     def fix_rate(self) -> float:
         ok = np.isfinite(self.x[:, 0])
         return float(self.fixed[ok].mean()) if ok.any() else 0.0
+
+    def wrong_fixes(self, truth_pos_ecef_m, tol_m: float = 0.10) -> int:
+        """Epochs reported fixed whose 3D error exceeds tol_m (10 cm): fixes to a wrong integer vector."""
+        e = self.errors_3d_m(truth_pos_ecef_m, "fixed")
+        return int(np.sum(e > tol_m))
+
+    def fix_summary(self, truth_pos_ecef_m, tol_m: float = 0.10) -> dict:
+        """{fix_rate, wrong_fixes, n_fixed, status counts}: the fix rate always beside the wrong fixes."""
+        st = self.fix_status if self.fix_status is not None else np.where(self.fixed, "fixed", "float")
+        names, counts = np.unique(st, return_counts=True)
+        return dict(fix_rate=self.fix_rate, wrong_fixes=self.wrong_fixes(truth_pos_ecef_m, tol_m),
+                    n_fixed=int(self.fixed.sum()), status={str(a): int(b) for a, b in zip(names, counts)})
 
     def errors_3d_m(self, truth_pos_ecef_m, which: str = "reported") -> np.ndarray:
         """3D error per epoch [m] of the reported ("reported"), "float" or "fixed" (NaN where not

@@ -10,7 +10,9 @@ unused, i.e. dropped from the update.
 
     predict   x = F x, P = F P F^T + Q      (constant velocity, ambiguities constant)
     update    K = P H^T (H P H^T + R)^{-1}, x += -K r, P = (I - K H) P     (r = h(x) - z)
-    fix       LAMBDA on D a, ratio test, x_fixed = x - P_xa Q_a^{-1} (a_hat - a_check)
+    fix       LAMBDA on D a, validation (course_lib.rtk.fix_epoch), x_fixed = x - P_xa Q_a^{-1} (a_hat - a_check)
+    hold      (hold=True) the validated DD integers fed back as measurements D a = a_check with
+              variance hold_var_cyc2 (RTKLIB's VAR_HOLDAMB, 0.001 cycles^2)
 """
 from __future__ import annotations
 
@@ -21,7 +23,9 @@ import numpy as np
 from ..kalman import white_acceleration_q
 from ..optim import Status
 from .common import RtkConfig, RtkResult, accel_psd_ecef
-from .fixing import dd_observation, fix_state
+from dataclasses import replace as _replace
+
+from .fixing import ar_eligible, dd_observation, fix_epoch
 from .measurements import RtkMeasurements, dd_code_position, detect_cycle_slips, single_difference
 
 __all__ = ["rtk_ekf"]
@@ -35,12 +39,12 @@ def _robust_R(loss, r, S, R):
     return R * s[:, None] * s[None, :]
 
 
-def _hold(x, P, D, a_fixed, ia):
-    """Fix-and-hold: the fixed DD ambiguities as tight measurements (1e-3 cycles) of D a."""
+def _hold(x, P, D, a_fixed, ia, var_cyc2):
+    """Fix-and-hold: the fixed DD ambiguities as measurements of D a with variance var_cyc2."""
     n = x.size
     Hh = np.zeros((D.shape[0], n))
     Hh[:, ia] = D
-    Rh = np.eye(Hh.shape[0]) * 1e-6
+    Rh = np.eye(Hh.shape[0]) * var_cyc2
     Kh = np.linalg.solve(Hh @ P @ Hh.T + Rh, Hh @ P).T
     x = x - Kh @ (Hh @ x - a_fixed)
     P = (np.eye(n) - Kh @ Hh) @ P
@@ -119,6 +123,8 @@ def rtk_ekf(meas: RtkMeasurements, config: RtkConfig | None = None, **overrides)
     n_dd = np.zeros(N, np.int64)
     n_fix = np.zeros(N, np.int64)
     amb_ok = np.zeros(S, bool)
+    lock = np.zeros(S, np.int64)
+    status = np.full(N, "no solution", dtype=object)
     t = meas.t_s
     S_acc = None
     for k in range(N):
@@ -133,6 +139,8 @@ def rtk_ekf(meas: RtkMeasurements, config: RtkConfig | None = None, **overrides)
         new = idx_all[slips[k, idx_all] | ~amb_ok[idx_all]]
         _reset_arcs(meas, k, new, x, P, cfg.sigma_amb0_cyc)
         amb_ok[new] = True
+        lock[new] = 0
+        lock[idx_all] += 1
         idx = idx_all
         if idx.size >= 4:
             obs = dd_observation(meas, k, idx, x[:3], x[6 + idx], sigma_phase_m=cfg.sigma_phase_m,
@@ -152,17 +160,19 @@ def rtk_ekf(meas: RtkMeasurements, config: RtkConfig | None = None, **overrides)
                 out["xf"][k], covf[k] = x[:6], P[:6, :6]
                 out["x"][k], cov[k] = x[:6], P[:6, :6]
                 ia = 6 + idx
-                fr, out["x"][k], cov[k] = fix_state(x[:6], P[:6, :6], x[ia], P[np.ix_(ia, ia)], P[:6][:, ia], obs.D,
-                                                    ratio_threshold=cfg.ratio_threshold, partial=cfg.partial)
-                ratio[k], fixed[k], n_fix[k] = fr.ratio, fr.fixed, fr.n_fixed
-                if fr.fixed and cfg.hold:
-                    x, P = _hold(x, P, obs.D[fr.used], fr.a_fixed[fr.used], ia)
+                post = _replace(dd_observation(meas, k, idx, x[:3], x[ia], sigma_phase_m=cfg.sigma_phase_m,
+                                               sigma_pr_m=cfg.sigma_pr_m, use_code=False), R=R[:obs.n_dd, :obs.n_dd])
+                fv, out["x"][k], cov[k] = fix_epoch(post, x[:6], P[:6, :6], x[ia], P[np.ix_(ia, ia)], P[:6][:, ia],
+                                                    cfg, ar_eligible(meas, k, idx, lock[idx], cfg))
+                ratio[k], fixed[k], n_fix[k], status[k] = fv.ratio, fv.fixed, fv.n_fixed, fv.status
+                if fv.fixed and cfg.hold:
+                    x, P = _hold(x, P, post.D[fv.rows], fv.a_fixed[fv.rows], ia, cfg.hold_var_cyc2)
     solved = np.isfinite(out["x"][:, 0])
     if solved.all():
-        status, msg = Status.CONVERGED, f"every epoch updated ({N} epochs, fix rate {fixed.mean():.3f})"
+        st, msg = Status.CONVERGED, f"every epoch updated ({N} epochs, fix rate {fixed.mean():.3f})"
     else:
-        status = Status.TOO_FEW_MEASUREMENTS
+        st = Status.TOO_FEW_MEASUREMENTS
         msg = f"{int((~solved).sum())} of {N} epochs had fewer than 4 common satellites (no update)"
-    return RtkResult(t, out["x"], cov, out["xf"], covf, fixed, ratio, n_dd, n_fix, slips, bool(solved.all()), status,
+    return RtkResult(t, out["x"], cov, out["xf"], covf, fixed, ratio, n_dd, n_fix, slips, bool(solved.all()), st,
                      msg, "ekf", None, None, {**cfg.as_dict(), "mode": "fix-and-hold" if cfg.hold else "continuous"},
-                     time.perf_counter() - t_start)
+                     time.perf_counter() - t_start, status.astype(str))

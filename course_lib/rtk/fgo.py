@@ -30,10 +30,27 @@ from .. import optim, robust
 from ..optim import Status
 from ..kalman import white_acceleration_q
 from .common import RtkConfig, RtkResult, accel_psd_ecef
-from .fixing import dd_observation, fix_state
+from .fixing import ar_eligible, dd_observation, fix_epoch
 from .measurements import RtkMeasurements, dd_code_position, detect_cycle_slips, single_difference
 
-__all__ = ["rtk_fgo", "ambiguity_arcs", "arcs_of"]
+__all__ = ["rtk_fgo", "ambiguity_arcs", "arcs_of", "lock_counts"]
+
+
+def lock_counts(arc, *, whole_arc: bool = False) -> np.ndarray:
+    """(N, S) epochs each ambiguity has been tracked in its arc up to and including epoch k (a
+    filter's lock count), or (whole_arc=True) the arc's length (a smoother's: every epoch of the
+    arc informs it); 0 where arc < 0."""
+    arc = np.asarray(arc)
+    N, S = arc.shape
+    out = np.zeros((N, S), np.int64)
+    for k in range(N):
+        same = (arc[k] >= 0) & (k > 0) & (arc[k] == (arc[k - 1] if k else -2))
+        out[k] = np.where(arc[k] >= 0, np.where(same, out[k - 1] + 1 if k else 1, 1), 0)
+    if whole_arc:
+        length = np.zeros(int(arc.max()) + 1 if arc.size and arc.max() >= 0 else 0, np.int64)
+        np.add.at(length, arc[arc >= 0], 1)
+        out = np.where(arc >= 0, length[np.maximum(arc, 0)] if length.size else 0, 0)
+    return out
 
 
 def arcs_of(meas: RtkMeasurements, cfg: RtkConfig):
@@ -225,10 +242,10 @@ def rtk_fgo(meas: RtkMeasurements, config: RtkConfig | None = None, *, max_iter:
     msg = (f"{'converged' if converged else 'not converged'}: {why}; {steps} Gauss-Newton "
            f"steps, gradient cosine {cos:.2g}, ||g||_inf = {g_norm:.3g}")
     res = _fix_epochs(meas, cfg, use, arc, X, a, lu, n_x)
-    x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix = res
+    x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix, fst = res
     return RtkResult(t, x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix, slips, converged, status, msg, "fgo",
                      cost, history, {**cfg.as_dict(), "mode": "batch", "n_ambiguities": n_arc},
-                     time.perf_counter() - t_start)
+                     time.perf_counter() - t_start, fst)
 
 
 def _fix_epochs(meas, cfg, use, arc, X, a, lu, n_x):
@@ -252,6 +269,8 @@ def _fix_epochs(meas, cfg, use, arc, X, a, lu, n_x):
     ratio = np.full(N, np.nan)
     n_dd = np.zeros(N, np.int64)
     n_fix = np.zeros(N, np.int64)
+    status = np.full(N, "no solution", dtype=object)
+    lock = lock_counts(arc, whole_arc=True)
     for k in range(N):
         Pxx = P_states[k]
         cov_f[k] = cov[k] = 0.5 * (Pxx + Pxx.T)
@@ -260,10 +279,10 @@ def _fix_epochs(meas, cfg, use, arc, X, a, lu, n_x):
             x_rep[k] = x_f[k] = np.nan
             continue
         obs = dd_observation(meas, k, idx, X[k, :3], a[arc[k, idx]], sigma_phase_m=cfg.sigma_phase_m,
-                             sigma_pr_m=cfg.sigma_pr_m)
+                             sigma_pr_m=cfg.sigma_pr_m, use_code=False)
         n_dd[k] = obs.n_dd
         ja = arc[k, idx]
-        fr, x_rep[k], cov[k] = fix_state(X[k], cov_f[k], a[ja], C_amb[n_x + ja][:, ja], C_amb[6 * k:6 * k + 6][:, ja],
-                                         obs.D, ratio_threshold=cfg.ratio_threshold, partial=cfg.partial)
-        ratio[k], fixed[k], n_fix[k] = fr.ratio, fr.fixed, fr.n_fixed
-    return x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix
+        fv, x_rep[k], cov[k] = fix_epoch(obs, X[k], cov_f[k], a[ja], C_amb[n_x + ja][:, ja],
+                                         C_amb[6 * k:6 * k + 6][:, ja], cfg, ar_eligible(meas, k, idx, lock[k, idx], cfg))
+        ratio[k], fixed[k], n_fix[k], status[k] = fv.ratio, fv.fixed, fv.n_fixed, fv.status
+    return x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix, status.astype(str)

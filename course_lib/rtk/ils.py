@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LambdaCandidates", "ltdl", "decorrelate", "lambda_search", "ratio_test"]
+__all__ = ["LambdaCandidates", "ltdl", "decorrelate", "lambda_search", "ratio_test", "bootstrap_failure_rate"]
 
 _LOOP_MAX = 1_000_000
 
@@ -227,3 +227,17 @@ def ratio_test(sq_norms, threshold: float = 3.0) -> bool:
     if s[0] <= 0.0:
         return True
     return bool(s[1] / s[0] >= threshold)
+
+
+def bootstrap_failure_rate(d) -> float:
+    """Upper bound on the probability that integer least squares picks a wrong integer vector:
+    P_fail = 1 - prod_i (2 Phi(1 / (2 sqrt(d_i))) - 1), with d_i the conditional variances of the
+    decorrelated ambiguities [cycles^2] (LambdaCandidates.d). This is the success rate of integer
+    bootstrapping, a sharp lower bound on that of integer least squares (Teunissen 1999): it comes
+    from the model (Q_a) alone, before the data are looked at."""
+    from scipy.special import erf
+    d = np.asarray(d, dtype=float)
+    if d.ndim != 1 or d.size == 0 or not np.all(d > 0):
+        raise ValueError(f"d must be a non-empty vector of positive conditional variances, got {d!r}")
+    p_success = np.prod(erf(1.0 / (2.0 * np.sqrt(2.0 * d))))  # 2 Phi(x) - 1 = erf(x / sqrt 2)
+    return float(1.0 - p_success)

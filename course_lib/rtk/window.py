@@ -25,8 +25,8 @@ from .. import optim, robust
 from ..kalman import white_acceleration_q
 from ..optim import Status
 from .common import RtkConfig, RtkResult, accel_psd_ecef
-from .fgo import arcs_of
-from .fixing import dd_observation, fix_state
+from .fgo import arcs_of, lock_counts
+from .fixing import ar_eligible, dd_observation, fix_epoch
 from .measurements import RtkMeasurements, dd_code_position, single_difference
 
 __all__ = ["rtk_fgo_window"]
@@ -229,6 +229,8 @@ def rtk_fgo_window(meas: RtkMeasurements, window: int = 10, config: RtkConfig | 
     fixed, ratio = np.zeros(N, bool), np.full(N, np.nan)
     n_dd, n_fix = np.zeros(N, np.int64), np.zeros(N, np.int64)
     win, epochs, n_unconverged = None, [], 0
+    status = np.full(N, "no solution", dtype=object)
+    lock = lock_counts(arc)
     for k in range(N):
         idx = np.flatnonzero(use[k])
         if win is None:
@@ -258,29 +260,28 @@ def rtk_fgo_window(meas: RtkMeasurements, window: int = 10, config: RtkConfig | 
         if idx.size >= 4:
             arcs = arc[k, idx]
             obs = dd_observation(meas, k, idx, win.X[k][:3], np.array([win.a[j] for j in arcs]),
-                                 sigma_phase_m=cfg.sigma_phase_m, sigma_pr_m=cfg.sigma_pr_m)
+                                 sigma_phase_m=cfg.sigma_phase_m, sigma_pr_m=cfg.sigma_pr_m, use_code=False)
             n_dd[k] = obs.n_dd
             ca = [cols[("a", int(j))] for j in arcs]
-            fr, x[k], cov[k] = fix_state(xf[k], covf[k], np.array([win.a[j] for j in arcs]), C[np.ix_(ca, ca)],
-                                         C[c:c + 6][:, ca], obs.D, ratio_threshold=cfg.ratio_threshold,
-                                         partial=cfg.partial)
-            ratio[k], fixed[k], n_fix[k] = fr.ratio, fr.fixed, fr.n_fixed
+            fv, x[k], cov[k] = fix_epoch(obs, xf[k], covf[k], np.array([win.a[j] for j in arcs]), C[np.ix_(ca, ca)],
+                                         C[c:c + 6][:, ca], cfg, ar_eligible(meas, k, idx, lock[k, idx], cfg))
+            ratio[k], fixed[k], n_fix[k], status[k] = fv.ratio, fv.fixed, fv.n_fixed, fv.status
         if len(epochs) >= window:
             win.marginalize_oldest(epochs)
             epochs.pop(0)
     solved = np.isfinite(x[:, 0])
     if not solved.all():
-        status = Status.TOO_FEW_MEASUREMENTS
+        st = Status.TOO_FEW_MEASUREMENTS
         msg = f"{int((~solved).sum())} of {N} epochs without a solution (fewer than 4 common satellites)"
     elif n_unconverged:
-        status = Status.MAX_ITER
+        st = Status.MAX_ITER
         msg = (f"{n_unconverged} of {N} windows stopped after {iterations} Gauss-Newton steps without passing "
                f"the step or gradient test (tol={tol:g})")
     else:
-        status = Status.CONVERGED
+        st = Status.CONVERGED
         msg = (f"every window converged: the scaled step or gradient test held to tol={tol:g} ({N} epochs, "
                f"window {window})")
-    return RtkResult(meas.t_s, x, cov, xf, covf, fixed, ratio, n_dd, n_fix, slips, status == Status.CONVERGED,
-                     status, msg, "fgo-window", None, None,
+    return RtkResult(meas.t_s, x, cov, xf, covf, fixed, ratio, n_dd, n_fix, slips, st == Status.CONVERGED,
+                     st, msg, "fgo-window", None, None,
                      {**cfg.as_dict(), "mode": "sliding window", "window": int(window)},
-                     time.perf_counter() - t_start)
+                     time.perf_counter() - t_start, status.astype(str))
