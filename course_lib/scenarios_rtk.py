@@ -50,6 +50,7 @@ class RtkScenario:
 
 
 def _smooth(x, n: int):
+    n = max(1, min(n, x.shape[0]))  # mode "same" keeps the longer of the two lengths
     k = np.ones(n) / n
     return np.apply_along_axis(lambda c: np.convolve(c, k, mode="same"), 0, x)
 

@@ -450,3 +450,60 @@ def test_bootstrap_failure_rate():
     wrong = np.mean([np.any(rtk.lambda_search(x, Q, candidates=1).best != 0) for x in e])
     assert wrong <= pf + 0.02 and pf < 0.5   # a bound on ILS's failure rate, and a sharp one
     assert pf - wrong < 0.1
+
+
+# ---- robust weights per satellite ----------------------------------------------------------------
+
+def _permuted(m, perm):
+    """The same measurements with the satellites in another order."""
+    from dataclasses import replace
+    ch = {name: getattr(m, name)[:, perm] for name in
+          ("pr_rover_m", "pr_base_m", "phase_rover_cyc", "phase_base_cyc", "lli_rover", "lli_base", "el_deg",
+           "pos_sv_rover_ecef_m", "pos_sv_base_ecef_m", "truth_sd_ambiguity")}
+    ch.update({name: getattr(m, name)[perm] for name in ("sv", "system", "wavelength_m")})
+    return replace(m, **ch)
+
+
+def test_robust_weights_per_satellite():
+    """A 5 cm phase error on one satellite: its weight falls, the clean satellites keep theirs, and
+    the weights are the same whichever satellite is the reference."""
+    from dataclasses import replace
+
+    from course_lib import robust
+    from course_lib.scenarios_rtk import rtk_scenario
+    m = rtk_scenario(4, duration_s=5.0, canyon=False).rtk
+    k, bad = 2, 3
+    idx = np.flatnonzero(m.usable(15.0)[k])
+    a = m.truth_sd_ambiguity[k, idx].copy()
+    a[bad] += 0.05 / m.wavelength_m[idx[bad]]
+    obs = rtk.dd_observation(m, k, idx, m.truth_pos_ecef_m[k], a, sigma_phase_m=0.003, sigma_pr_m=0.3,
+                             use_code=False)
+    h, _ = rtk.sd_ranges(m, k, idx, m.truth_pos_ecef_m[k])
+    lam = m.wavelength_m[idx]
+    e_sd = h + lam * a - lam * rtk.single_difference(m.phase_rover_cyc[k, idx], m.phase_base_cyc[k, idx])
+    loss = robust.get("cauchy", 2.3849)
+    weights = []
+    for ref in (obs.ref, {int(m.system[idx[0]]): 1 if obs.ref[int(m.system[idx[0]])] != 1 else 2}):
+        D, others = rtk.dd_operator(m.system[idx], {**obs.ref, **ref})
+        o = replace(obs, D=D, others=others, r=D @ e_sd, R=rtk.dd_covariance(D, obs.sigma_sd_phase_m))
+        weights.append(rtk.robust_sd_weights(o, loss)[1][0])
+    np.testing.assert_allclose(weights[0], weights[1], atol=1e-9)
+    w = weights[0]
+    assert w[bad] < 0.3 and np.argmin(w) == bad and np.median(np.delete(w, bad)) > 0.8
+
+
+@pytest.mark.parametrize("solver", [rtk.rtk_ekf, rtk.rtk_fgo])
+def test_robust_solution_does_not_depend_on_satellite_order(solver):
+    """The same 5 cm phase error on each satellite in turn: with that satellite first or last in the
+    data, the robust (Cauchy) solution is the same to 1e-6 m."""
+    from dataclasses import replace
+    from course_lib.scenarios_rtk import rtk_scenario
+    m = rtk_scenario(4, duration_s=12.0, canyon=False).rtk
+    cfg = rtk.RtkConfig(loss="cauchy", loss_k=2.3849)
+    S = m.n_sv
+    for j in np.flatnonzero(m.usable(15.0).all(0))[:2]:
+        mj = replace(m, phase_rover_cyc=m.phase_rover_cyc.copy())
+        mj.phase_rover_cyc[6:10, j] += 0.05 / m.wavelength_m[j]
+        first = solver(_permuted(mj, np.r_[j, np.delete(np.arange(S), j)]), cfg)
+        last = solver(_permuted(mj, np.r_[np.delete(np.arange(S), j), j]), cfg)
+        assert np.nanmax(np.abs(first.x_float[:, :3] - last.x_float[:, :3])) < 1e-6

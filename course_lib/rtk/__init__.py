@@ -21,7 +21,7 @@ from .measurements import (FREQ_L1_HZ, WAVELENGTH_L1_M, RtkMeasurements, dd_code
                            sd_ranges, sigma_elevation_m, single_difference)
 from .common import RtkConfig, RtkResult, accel_psd_ecef
 from .fixing import (FIX_TESTS, AmbiguityFix, DdObservation, FixValidation, ar_eligible, conditioned_solution,
-                     dd_observation, fix_ambiguities, fix_epoch, fix_state, gdop)
+                     dd_observation, fix_ambiguities, fix_epoch, fix_state, gdop, robust_sd_weights)
 from .ekf import rtk_ekf
 from .fgo import ambiguity_arcs, lock_counts, rtk_fgo
 from .window import rtk_fgo_window

@@ -10,6 +10,7 @@ unused, i.e. dropped from the update.
 
     predict   x = F x, P = F P F^T + Q      (constant velocity, ambiguities constant)
     update    K = P H^T (H P H^T + R)^{-1}, x += -K r, P = (I - K H) P     (r = h(x) - z)
+              with a kernel: R rebuilt from one weight per satellite (course_lib.rtk.robust_sd_weights)
     fix       LAMBDA on D a, validation (course_lib.rtk.fix_epoch), x_fixed = x - P_xa Q_a^{-1} (a_hat - a_check)
     hold      (hold=True) the validated DD integers fed back as measurements D a = a_check with
               variance hold_var_cyc2 (RTKLIB's VAR_HOLDAMB, 0.001 cycles^2)
@@ -25,18 +26,10 @@ from ..optim import Status
 from .common import RtkConfig, RtkResult, accel_psd_ecef
 from dataclasses import replace as _replace
 
-from .fixing import ar_eligible, dd_observation, fix_epoch
+from .fixing import ar_eligible, dd_observation, fix_epoch, robust_sd_weights
 from .measurements import RtkMeasurements, dd_code_position, detect_cycle_slips, single_difference
 
 __all__ = ["rtk_ekf"]
-
-
-def _robust_R(loss, r, S, R):
-    """Down-weight rows whose standardized innovation is large: R <- W^-1/2 R W^-1/2, w = loss.weight(u)."""
-    u = r / np.sqrt(np.diag(S))
-    w = np.clip(loss.weight(u), 1e-6, 1.0)
-    s = 1.0 / np.sqrt(w)
-    return R * s[:, None] * s[None, :]
 
 
 def _hold(x, P, D, a_fixed, ia, var_cyc2):
@@ -150,7 +143,7 @@ def rtk_ekf(meas: RtkMeasurements, config: RtkConfig | None = None, **overrides)
                 H[:, :3] = obs.J_pos
                 H[:, 6 + idx] = obs.J_amb
                 Sinn = H @ P @ H.T + obs.R
-                R = obs.R if loss.name == "L2" else _robust_R(loss, obs.r, Sinn, obs.R)
+                R = obs.R if loss.name == "L2" else robust_sd_weights(obs, loss, S=Sinn)[0]
                 Sinn = H @ P @ H.T + R
                 K = np.linalg.solve(Sinn, H @ P).T
                 x = x - K @ obs.r

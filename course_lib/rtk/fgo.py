@@ -11,8 +11,9 @@ EKF carries it as a state through time. Factors, each a whitened residual (r = h
                value with sigma_amb0_cyc, as a new ambiguity of the EKF (the DDs leave one common
                ambiguity per constellation unobservable; the prior picks it)
 
-Robust kernels (course_lib.robust, the same objects as the GNSS factor graph) act on the whitened
-measurement rows by iteratively reweighted Gauss-Newton. The normal equations J^T J dx = -J^T r are
+Robust kernels (course_lib.robust, the same objects as the GNSS factor graph) give one weight per
+satellite from its own SD residual, and each epoch's DD covariance is rebuilt from those weights
+(course_lib.rtk.robust_sd_weights), by iteratively reweighted Gauss-Newton. The normal equations J^T J dx = -J^T r are
 block-banded in the states plus a dense ambiguity border: scipy.sparse LU solves them.
 Fixing, per epoch: the DD ambiguities of the arcs present and their covariance (from the inverse of
 J^T J) go to LAMBDA, and X_k is conditioned on the integers, as in the EKF.
@@ -30,7 +31,7 @@ from .. import optim, robust
 from ..optim import Status
 from ..kalman import white_acceleration_q
 from .common import RtkConfig, RtkResult, accel_psd_ecef
-from .fixing import ar_eligible, dd_observation, fix_epoch
+from .fixing import ar_eligible, dd_observation, fix_epoch, robust_sd_weights
 from .measurements import RtkMeasurements, dd_code_position, detect_cycle_slips, single_difference
 
 __all__ = ["rtk_fgo", "ambiguity_arcs", "arcs_of", "lock_counts"]
@@ -127,9 +128,9 @@ def _initial(meas, cfg, use, arc, n_arc):
 
 
 def _linearize(meas, cfg, use, arc, X, a, X0, a0, loss, whiten_cache):
-    """Whitened residuals and Jacobian of the whole graph at (X, a), the measurement rows reweighted
-    by the kernel (IRLS: sqrt(w(u)) u and sqrt(w(u)) J, so that J^T r is the gradient of the robust
-    cost); returns J (sparse), r and the robust cost e = sum 0.5 r^2 (priors, motion) + sum rho(u)."""
+    """Whitened residuals and Jacobian of the whole graph at (X, a), each epoch's DD rows whitened
+    with the covariance rebuilt from the per-satellite robust weights at (X, a) (IRLS); returns J
+    (sparse), r and the robust cost e = sum 0.5 r^2 (priors, motion) + sum_s rho(u_s)."""
     N = meas.n_epochs
     n_x = 6 * N
     rows = _Rows()
@@ -154,14 +155,16 @@ def _linearize(meas, cfg, use, arc, X, a, X0, a0, loss, whiten_cache):
                              sigma_pr_m=cfg.sigma_pr_m)
         if obs.n_dd < 3:
             continue
-        L = np.linalg.cholesky(obs.R)
-        W = np.linalg.inv(L)
+        if loss.name != "L2":  # one weight per satellite, the DD covariance rebuilt from them
+            R_w, _, u = robust_sd_weights(obs, loss)
+            e += float(sum(np.sum(loss.rho(v)) for v in u))
+        else:
+            R_w = obs.R
+        W = np.linalg.inv(np.linalg.cholesky(R_w))
         r = W @ obs.r
         Jk = np.hstack([W @ obs.J_pos, W @ obs.J_amb])
-        e += float(np.sum(loss.rho(r)))
-        if loss.name != "L2":
-            w = np.sqrt(np.clip(loss.weight(r), 1e-12, None))
-            r, Jk = w * r, w[:, None] * Jk
+        if loss.name == "L2":
+            e += 0.5 * float(r @ r)
         rows.add(r, np.r_[6 * k + np.arange(3), n_x + arc[k, idx]], Jk)
     J, r = rows.matrices(n_x + n_arc)
     return J, r, e

@@ -35,7 +35,7 @@ from .measurements import (RtkMeasurements, dd_covariance, dd_operator, referenc
                            sigma_elevation_m, single_difference)
 
 __all__ = ["DdObservation", "dd_observation", "AmbiguityFix", "fix_ambiguities", "conditioned_solution", "fix_state",
-           "FixValidation", "fix_epoch", "gdop", "FIX_TESTS", "ar_eligible"]
+           "FixValidation", "fix_epoch", "gdop", "FIX_TESTS", "ar_eligible", "robust_sd_weights"]
 
 FIX_TESTS = ("gdop", "satellites", "ratio", "failure rate", "chi-square")
 """The validation tests of fix_epoch, in the order they are applied (the status of a float epoch)."""
@@ -57,6 +57,8 @@ class DdObservation:
     ref: dict
     J_sd: np.ndarray | None = None
     system: np.ndarray | None = None
+    sigma_sd_phase_m: np.ndarray | None = None
+    sigma_sd_pr_m: np.ndarray | None = None
 
     @property
     def n_dd(self) -> int:
@@ -79,14 +81,58 @@ def dd_observation(meas: RtkMeasurements, k: int, idx, pos_ecef_m, sd_amb_cyc, *
     J_amb_phi = D * lam[None, :]
     R_phi = dd_covariance(D, s_phi)
     if not use_code:
-        return DdObservation(r_phi, D @ J, J_amb_phi, R_phi, D, others, ref, J, meas.system[idx])
+        return DdObservation(r_phi, D @ J, J_amb_phi, R_phi, D, others, ref, J, meas.system[idx], s_phi)
     s_pr = np.sqrt(2.0) * sigma_elevation_m(sigma_pr_m, el)
     m = D.shape[0]
     R = np.zeros((2 * m, 2 * m))
     R[:m, :m] = R_phi
     R[m:, m:] = dd_covariance(D, s_pr)
     return DdObservation(np.concatenate([r_phi, D @ (h - sd_pr)]), np.vstack([D @ J, D @ J]),
-                         np.vstack([J_amb_phi, np.zeros_like(J_amb_phi)]), R, D, others, ref, J, meas.system[idx])
+                         np.vstack([J_amb_phi, np.zeros_like(J_amb_phi)]), R, D, others, ref, J, meas.system[idx], s_phi, s_pr)
+
+
+def robust_sd_weights(obs: DdObservation, loss, *, S=None, iterations: int = 5, tol: float = 1e-6):
+    """Robust weights per satellite (per single difference), and the DD covariance rebuilt from them.
+
+    A DD row mixes two satellites, so a kernel on whitened DD rows blames the reference satellite's
+    error on every row, and the answer depends on which satellite is the reference and in which
+    order the rows are whitened. Instead each satellite's own SD residual is estimated from the
+    DDs, in the metric of the SD covariance Sigma_w = diag(sigma_s^2 / w_s):
+
+        e = Sigma_w D^T (D Sigma_w D^T + S_x)^{-1} r,   u_s = e_s / sigma_s,   w_s = loss.weight(u_s)
+
+    (S_x: the state's part of the innovation covariance, for the EKF; 0 for a graph, whose r is
+    the residual at the current estimate), iterated to a fixed point, and the DD covariance is
+    D Sigma_w D^T. e depends on D only through its row space: it is the same for any reference
+    satellite and any order of the satellites. Phase and code rows are weighted separately.
+
+    obs: the DD model (dd_observation); loss: a course_lib.robust.Loss; S: innovation covariance
+    of obs's rows (EKF) or None. Returns (R_w (rows, rows), weights [(n,) phase, (n,) code], u: the
+    standardized SD residuals [phase, code] at the final weights)."""
+    m = obs.n_dd
+    D = obs.D
+    blocks = [(slice(0, m), obs.sigma_sd_phase_m)]
+    if obs.r.size == 2 * m:
+        blocks.append((slice(m, 2 * m), obs.sigma_sd_pr_m))
+    R = np.array(obs.R, dtype=float)
+    weights, us = [], []
+    for sl, sig in blocks:
+        r = obs.r[sl]
+        S_x = 0.0 if S is None else np.asarray(S)[sl, sl] - obs.R[sl, sl]
+        w = np.ones(sig.size)
+        for _ in range(iterations):
+            var = sig ** 2 / w
+            e = var * (D.T @ np.linalg.solve((D * var) @ D.T + S_x, r))
+            u = e / sig
+            w_new = np.clip(loss.weight(u), 1e-6, 1.0)
+            done = np.max(np.abs(w_new - w)) <= tol
+            w = w_new
+            if done:
+                break
+        R[sl, sl] = dd_covariance(D, sig / np.sqrt(w))
+        weights.append(w)
+        us.append(u)
+    return R, weights, us
 
 
 @dataclass

@@ -26,7 +26,7 @@ from ..kalman import white_acceleration_q
 from ..optim import Status
 from .common import RtkConfig, RtkResult, accel_psd_ecef
 from .fgo import arcs_of, lock_counts
-from .fixing import ar_eligible, dd_observation, fix_epoch
+from .fixing import ar_eligible, dd_observation, fix_epoch, robust_sd_weights
 from .measurements import RtkMeasurements, dd_code_position, single_difference
 
 __all__ = ["rtk_fgo_window"]
@@ -110,14 +110,12 @@ class _Window:
                                  sigma_phase_m=cfg.sigma_phase_m, sigma_pr_m=cfg.sigma_pr_m)
             if obs.n_dd < 3:
                 continue
-            W = np.linalg.inv(np.linalg.cholesky(obs.R))
+            R_w = obs.R if loss.name == "L2" else robust_sd_weights(obs, loss)[0]
+            W = np.linalg.inv(np.linalg.cholesky(R_w))
             rk = W @ obs.r
             Ak = np.zeros((rk.size, n))
             Ak[:, cols[("x", k)]:cols[("x", k)] + 3] = W @ obs.J_pos
             Ak[:, [cols[("a", int(j))] for j in arcs]] = W @ obs.J_amb
-            if loss.name != "L2":
-                w = np.sqrt(np.clip(loss.weight(rk), 1e-12, None))
-                rk, Ak = w * rk, w[:, None] * Ak
             A.append(Ak)
             r.append(rk)
         return np.vstack(A), np.concatenate(r)
