@@ -278,7 +278,9 @@ def test_sliding_window_newest_epoch_equals_ekf(baseline):
     w3 = rtk.rtk_fgo_window(baseline, 3, iterations=5)
     w10 = rtk.rtk_fgo_window(baseline, 10, iterations=5)
     assert w10.converged, w10.message
-    assert np.nanmax(np.linalg.norm(w10.x_float[:, :3] - ekf.x_float[:, :3], axis=1)) < 1e-3
+    d = np.linalg.norm(w10.x_float[:, :3] - ekf.x_float[:, :3], axis=1)
+    # the EKF's first update is one Gauss-Newton step from the code solution, the window iterates
+    assert d[0] < 0.01 and np.nanmax(d[1:]) < 1e-3
     assert np.nanmax(np.linalg.norm(w3.x_float[:, :3] - w10.x_float[:, :3], axis=1)) < 1e-3
     assert w10.fix_rate >= 0.90 and w10.wrong_fixes(baseline.truth_pos_ecef_m) == 0
 
@@ -303,28 +305,23 @@ def test_rinex3_epoch_tags_exact():
     assert np.all(t % 1_000_000 == 0)
 
 
-def _flip_position_jacobian(monkeypatch, module):
-    """Plant the classic sign error in the DD factor used by `module`: J_pos = +e instead of -e."""
-    real = rtk.dd_observation
-
-    def wrong(*args, **kwargs):
-        obs = real(*args, **kwargs)
-        return type(obs)(**{**obs.__dict__, "J_pos": -obs.J_pos})
-
-    monkeypatch.setattr(module, "dd_observation", wrong)
-
-
 def test_graphs_catch_a_wrong_sign_jacobian(monkeypatch):
-    """A DD factor whose position Jacobian has the wrong sign is caught before any iteration, by the
-    batch graph (directional probes) and by the window (every column)."""
+    """A DD factor kind whose position Jacobian has the wrong sign is caught before any iteration,
+    by the batch graph and by the window (course_lib.fgo.check_graph_jacobian)."""
     from course_lib import optim
-    from course_lib.rtk import fgo as rtk_fgo_module
-    from course_lib.rtk import window as rtk_window_module
+    from course_lib.rtk import graph as rtk_graph
     from course_lib.scenarios_rtk import rtk_scenario
     m = rtk_scenario(4, duration_s=10.0, canyon=False).rtk
     assert rtk.rtk_fgo(m).converged and rtk.rtk_fgo_window(m, 3).converged
-    _flip_position_jacobian(monkeypatch, rtk_fgo_module)
-    _flip_position_jacobian(monkeypatch, rtk_window_module)
+    real = rtk_graph.eval_dd
+
+    def wrong(x, cols, data):
+        r, vals = real(x, cols, data)
+        vals = vals.copy()
+        vals[:, :3] *= -1.0
+        return r, vals
+
+    monkeypatch.setattr(rtk_graph, "eval_dd", wrong)
     with pytest.raises(optim.JacobianError):
         rtk.rtk_fgo(m)
     with pytest.raises(optim.JacobianError):

@@ -49,11 +49,12 @@ class RtkConfig:
     chi2_alpha: float = 1e-3
     max_fail_rate: float | None = None
     hold_var_cyc2: float = 1e-3
+    amb_rw_cyc: float = 1e-4
 
     def __post_init__(self):
         for name in ("accel_psd_h_m2ps3", "accel_psd_v_m2ps3", "sigma_phase_m", "sigma_pr_m", "sigma_amb0_cyc",
                      "ratio_threshold", "slip_threshold_m", "sigma_pos0_m", "sigma_vel0_mps", "max_gdop",
-                     "min_ar_sats", "min_lock_epochs", "chi2_alpha", "hold_var_cyc2"):
+                     "min_ar_sats", "min_lock_epochs", "chi2_alpha", "hold_var_cyc2", "amb_rw_cyc"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")

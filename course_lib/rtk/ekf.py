@@ -8,7 +8,7 @@ to (SD phi - SD P / lambda), variance sigma_amb0_cyc^2) when its arc starts: a n
 that comes back, or a cycle slip; ambiguities of satellites not tracked are left untouched and
 unused, i.e. dropped from the update.
 
-    predict   x = F x, P = F P F^T + Q      (constant velocity, ambiguities constant)
+    predict   x = F x, P = F P F^T + Q      (constant velocity, ambiguities a slow random walk)
     update    K = P H^T (H P H^T + R)^{-1}, x += -K r, P = (I - K H) P     (r = h(x) - z)
               with a kernel: R rebuilt from one weight per satellite (course_lib.rtk.robust_sd_weights)
     fix       LAMBDA on D a, validation (course_lib.rtk.fix_epoch), x_fixed = x - P_xa Q_a^{-1} (a_hat - a_check)
@@ -70,14 +70,17 @@ def _white_acceleration_q(dt: float, S_acc) -> np.ndarray:
     return _Q_CACHE[key]
 
 
-def _predict(x, P, dt, S_acc):
-    """Constant-velocity prediction of [p, v] in place (ambiguities constant): x = F x, P = F P F^T + Q."""
+def _predict(x, P, dt, S_acc, amb_rw_cyc):
+    """Constant-velocity prediction of [p, v] in place, ambiguities a random walk of amb_rw_cyc
+    [cycles/sqrt(s)] (RTKLIB's prn[0]): x = F x, P = F P F^T + Q."""
     F = np.eye(6)
     F[0:3, 3:6] = np.eye(3) * dt
     x[:6] = F @ x[:6]
     P[:6, :] = F @ P[:6, :]
     P[:, :6] = P[:, :6] @ F.T
     P[:6, :6] += _white_acceleration_q(dt, S_acc)
+    i = np.arange(6, x.size)
+    P[i, i] += amb_rw_cyc ** 2 * dt
 
 
 def _reset_arcs(meas, k, new, x, P, sigma_amb0_cyc):
@@ -128,7 +131,7 @@ def rtk_ekf(meas: RtkMeasurements, config: RtkConfig | None = None, **overrides)
             if not started:
                 continue
         else:
-            _predict(x, P, t[k] - t[k - 1], S_acc)
+            _predict(x, P, t[k] - t[k - 1], S_acc, cfg.amb_rw_cyc)
         new = idx_all[slips[k, idx_all] | ~amb_ok[idx_all]]
         _reset_arcs(meas, k, new, x, P, cfg.sigma_amb0_cyc)
         amb_ok[new] = True

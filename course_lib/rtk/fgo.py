@@ -1,22 +1,23 @@
-"""RTK-FGO: the factor graph of RTK, solved in batch by Gauss-Newton with a sparse linear solve.
+"""RTK-FGO: the RTK factor graph (course_lib.rtk.graph, a course_lib.fgo.FactorGraph) over all
+epochs, solved by course_lib.fgo.solve: the same solver and stopping rules as GNSS FGO.
 
-Variables: the state X_k = [p_k, v_k] of every epoch, and one SD ambiguity a_j [cycles] per arc j
-(a satellite tracked without a slip): an ambiguity is *one variable for the whole arc*, where the
-EKF carries it as a state through time. Factors, each a whitened residual (r = h(x) - z):
+Variables: X_k = [p_k, v_k, SD ambiguities] of every epoch; inside an arc (a satellite tracked
+without a slip) the ambiguity states are tied by RTKLIB's random walk of 1e-4 cycles/sqrt(s), so
+the whole arc informs one ambiguity, where the EKF only has the past. Factors: the start prior,
+constant-velocity motion, one prior per arc start (code minus phase, sigma_amb0_cyc, as a new
+ambiguity of the EKF: the DDs leave one common ambiguity per constellation unobservable), and the
+DD phase and code factor kinds (course_lib.rtk.graph).
 
-    motion     Q_k^{-1/2} (X_k - F_k X_{k-1})                       constant velocity, white acceleration
-    DD phase   W_k [D (SD rho(p_k) + lambda a_arc(k)) - D lambda SD phi_k]
-    DD code    W_k [D SD rho(p_k) - D SD P_k]                       W_k^T W_k = R_k^{-1} (course_lib.rtk.fixing)
-    priors     X_0 around the first DD code solution; every a_j around its code-minus-phase start
-               value with sigma_amb0_cyc, as a new ambiguity of the EKF (the DDs leave one common
-               ambiguity per constellation unobservable; the prior picks it)
+Robust kernels give one weight per satellite from its own SD residual, and each epoch's DD
+covariance is rebuilt from those weights (course_lib.rtk.robust_sd_weights): the graph is solved,
+reweighted at its solution and solved again until the weights settle (iteratively reweighted least
+squares; each solve is course_lib.fgo.solve).
 
-Robust kernels (course_lib.robust, the same objects as the GNSS factor graph) give one weight per
-satellite from its own SD residual, and each epoch's DD covariance is rebuilt from those weights
-(course_lib.rtk.robust_sd_weights), by iteratively reweighted Gauss-Newton. The normal equations J^T J dx = -J^T r are
-block-banded in the states plus a dense ambiguity border: scipy.sparse LU solves them.
-Fixing, per epoch: the DD ambiguities of the arcs present and their covariance (from the inverse of
-J^T J) go to LAMBDA, and X_k is conditioned on the integers, as in the EKF.
+Fixing once per set of arcs: the epochs are cut into segments over which the arcs in use do not
+change; each segment's DD ambiguities are fixed once, by LAMBDA at its middle epoch (the marginal
+covariances of every epoch come from the block-tridiagonal recursion, course_lib.rtk.graph
+.block_marginals), validated (course_lib.rtk.fix_epoch), and every epoch of the segment is
+conditioned on those integers and validated on its own (GDOP, chi-square).
 """
 from __future__ import annotations
 
@@ -24,17 +25,15 @@ import time
 from dataclasses import replace
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from .. import optim, robust
+from .. import fgo, optim
 from ..optim import Status
-from ..kalman import white_acceleration_q
 from .common import RtkConfig, RtkResult, accel_psd_ecef
-from .fixing import ar_eligible, dd_observation, fix_epoch, robust_sd_weights
-from .measurements import RtkMeasurements, dd_code_position, detect_cycle_slips, single_difference
+from .fixing import ar_eligible, fix_epoch
+from .graph import RtkGraph, block_marginals
+from .measurements import RtkMeasurements, dd_code_position, detect_cycle_slips
 
-__all__ = ["rtk_fgo", "ambiguity_arcs", "arcs_of", "lock_counts"]
+__all__ = ["rtk_fgo", "ambiguity_arcs", "arcs_of", "lock_counts", "start_epoch", "initial_states", "solve_reweighted"]
 
 
 def lock_counts(arc, *, whole_arc: bool = False) -> np.ndarray:
@@ -79,30 +78,24 @@ def ambiguity_arcs(use, slips):
     return arc, count
 
 
-class _Rows:
-    """COO accumulator of whitened residual rows."""
-
-    def __init__(self):
-        self.r, self.i, self.j, self.v, self.n = [], [], [], [], 0
-
-    def add(self, r, cols, J):
-        m = r.size
-        rows = np.repeat(np.arange(self.n, self.n + m), len(cols))
-        self.i.append(rows)
-        self.j.append(np.tile(cols, m))
-        self.v.append(J.ravel())
-        self.r.append(r)
-        self.n += m
-
-    def matrices(self, n_var):
-        J = sp.csr_matrix((np.concatenate(self.v), (np.concatenate(self.i), np.concatenate(self.j))),
-                          shape=(self.n, n_var))
-        return J, np.concatenate(self.r)
+def start_epoch(meas: RtkMeasurements, use):
+    """(k0, p0): the first epoch with a DD code solution (at least 4 common satellites) and that
+    solution; ValueError when no epoch has one."""
+    for k in range(meas.n_epochs):
+        idx = np.flatnonzero(use[k])
+        if idx.size >= 4:
+            try:
+                return k, dd_code_position(meas, k, idx)
+            except ValueError:
+                continue
+    raise ValueError("fewer than 4 common satellites at every epoch: no RTK solution")
 
 
-def _initial(meas, cfg, use, arc, n_arc):
+def initial_states(meas: RtkMeasurements, B: RtkGraph, use, arc) -> np.ndarray:
+    """X0 (N, nx): DD code positions (interpolated over epochs without one), zero velocity, each
+    arc's ambiguity at its code-minus-phase value of its first epoch."""
     N = meas.n_epochs
-    X = np.zeros((N, 6))
+    X = np.zeros((N, B.nx))
     good = np.zeros(N, bool)
     for k in range(N):
         idx = np.flatnonzero(use[k])
@@ -112,180 +105,141 @@ def _initial(meas, cfg, use, arc, n_arc):
                 good[k] = True
             except ValueError:
                 pass
-    if not good.any():
-        raise ValueError("fewer than 4 common satellites at every epoch: no RTK solution")
     t = meas.t_s
     for c in range(3):
         X[:, c] = np.interp(t, t[good], X[good, c])
-    a0 = np.zeros(n_arc)
-    cnt = np.zeros(n_arc)
-    kk, ss = np.nonzero(arc >= 0)
-    cmc = (single_difference(meas.phase_rover_cyc[kk, ss], meas.phase_base_cyc[kk, ss])
-           - single_difference(meas.pr_rover_m[kk, ss], meas.pr_base_m[kk, ss]) / meas.wavelength_m[ss])
-    np.add.at(a0, arc[kk, ss], cmc)
-    np.add.at(cnt, arc[kk, ss], 1.0)
-    return X, a0 / np.maximum(cnt, 1.0), good
-
-
-def _linearize(meas, cfg, use, arc, X, a, X0, a0, loss, whiten_cache):
-    """Whitened residuals and Jacobian of the whole graph at (X, a), each epoch's DD rows whitened
-    with the covariance rebuilt from the per-satellite robust weights at (X, a) (IRLS); returns J
-    (sparse), r and the robust cost e = sum 0.5 r^2 (priors, motion) + sum_s rho(u_s)."""
-    N = meas.n_epochs
-    n_x = 6 * N
-    rows = _Rows()
-    # priors
-    s0 = np.array([cfg.sigma_pos0_m] * 3 + [cfg.sigma_vel0_mps] * 3)
-    rows.add((X[0] - X0[0]) / s0, np.arange(6), np.diag(1.0 / s0))
-    n_arc = a.size
-    rows.add((a - a0) / cfg.sigma_amb0_cyc, n_x + np.arange(n_arc), np.eye(n_arc) / cfg.sigma_amb0_cyc)
-    # motion
-    t = meas.t_s
-    for k in range(1, N):
-        Wq, F = whiten_cache[k]
-        r = Wq @ (X[k] - F @ X[k - 1])
-        cols = np.r_[np.arange(6 * (k - 1), 6 * k), np.arange(6 * k, 6 * k + 6)]
-        rows.add(r, cols, np.hstack([-Wq @ F, Wq]))
-    e = 0.5 * float(np.concatenate(rows.r) @ np.concatenate(rows.r))
+    first = {}
     for k in range(N):
-        idx = np.flatnonzero(use[k])
-        if idx.size < 4:
-            continue
-        obs = dd_observation(meas, k, idx, X[k, :3], a[arc[k, idx]], sigma_phase_m=cfg.sigma_phase_m,
-                             sigma_pr_m=cfg.sigma_pr_m)
-        if obs.n_dd < 3:
-            continue
-        if loss.name != "L2":  # one weight per satellite, the DD covariance rebuilt from them
-            R_w, _, u = robust_sd_weights(obs, loss)
-            e += float(sum(np.sum(loss.rho(v)) for v in u))
-        else:
-            R_w = obs.R
-        W = np.linalg.inv(np.linalg.cholesky(R_w))
-        r = W @ obs.r
-        Jk = np.hstack([W @ obs.J_pos, W @ obs.J_amb])
-        if loss.name == "L2":
-            e += 0.5 * float(r @ r)
-        rows.add(r, np.r_[6 * k + np.arange(3), n_x + arc[k, idx]], Jk)
-    J, r = rows.matrices(n_x + n_arc)
-    return J, r, e
+        for s in np.flatnonzero(arc[k] >= 0):
+            first.setdefault(int(arc[k, s]), B.cmc[k, s])
+            X[k, 6 + B.slot_of[s]] = first[int(arc[k, s])]
+    return X
 
 
-def _check_jacobian(meas, cfg, use, arc, X, a, X0, a0, cache):
-    """The graph's Jacobian against central differences of its residual (L2 rows) at (X, a), along
-    4 random directions (course_lib.optim.check_jacobian): a wrong sign or factor in a factor
-    raises optim.JacobianError before any iteration."""
-    N, n_x = meas.n_epochs, 6 * meas.n_epochs
-
-    def lin(z):
-        return _linearize(meas, cfg, use, arc, z[:n_x].reshape(N, 6), z[n_x:], X0, a0, robust.L2(), cache)
-
-    optim.check_jacobian(lambda z: lin(z)[1], lambda z: lin(z)[0], np.r_[X.ravel(), a], directions=4)
+def solve_reweighted(B: RtkGraph, first: int, last: int, X, *, prior=None, max_iter: int = 20, tol: float = 1e-10,
+                     check_jacobian: bool = False, max_reweight: int = 10, weight_tol: float = 1e-3):
+    """Solve the graph of epochs first..last from X by course_lib.fgo.solve (Gauss-Newton, optim's
+    stopping rules); with a kernel, reweight per satellite at the solution and solve again until no
+    weight changes by more than weight_tol. prior: (mean, Sigma) on the first epoch (a window's
+    marginal prior). Returns (FgoResult, graph, weights, why) -- why says what ended the
+    reweighting (None when it settled or without kernel)."""
+    xtol, gtol = optim.tolerances(tol)
+    weights = B.weights_at(X, first, last)
+    why = None
+    for it in range(max_reweight if B.robust else 1):
+        G = B.graph(first, last, X, weights)
+        if prior is not None:
+            G.add_prior(0, "all", prior[0], prior[1], name="marginal prior")
+        res = fgo.solve(G, X, method="gn", max_iter=max_iter, tol=0.0, rtol=0.0, xtol=xtol, gtol=gtol,
+                        covariance=False, check_jacobian=check_jacobian and it == 0)
+        X = res.x
+        if not B.robust:
+            break
+        new = B.weights_at(X, first, last)
+        change = max((float(np.max(np.abs(np.concatenate(new[k]) - np.concatenate(weights[k]))))
+                      for k in new), default=0.0)
+        weights = new
+        if change <= weight_tol:
+            break
+    else:
+        why = f"the weights per satellite still changed by {change:.2g} after {max_reweight} reweightings"
+    if B.robust:
+        G = B.graph(first, last, X, weights)
+        if prior is not None:
+            G.add_prior(0, "all", prior[0], prior[1], name="marginal prior")
+    return res, G, weights, why
 
 
 def rtk_fgo(meas: RtkMeasurements, config: RtkConfig | None = None, *, max_iter: int = 20, tol: float = 1e-10,
-            xtol: float | None = None, gtol: float | None = None, check_jacobian: bool = True,
-            **overrides) -> RtkResult:
+            check_jacobian: bool = True, **overrides) -> RtkResult:
     """Batch RTK factor graph over all epochs (see the module docstring); keyword overrides of RtkConfig.
 
-    Gauss-Newton (iteratively reweighted with a kernel) with the stopping rules of course_lib.optim:
-    converged when the Gauss-Newton step at x is small against x in the scaled norm
-    (||D dx|| <= xtol ||D x||) or the gradient cosine of the (robust) cost is <= gtol; tol sets
-    both. Otherwise converged=False with the reason: max_iter, a singular J^T J, or a stall (the
-    cost flat and the step no longer shrinking: the rounding floor). check_jacobian: compare the
-    graph's Jacobian with finite differences at the start (4 directional probes)."""
+    Solved by course_lib.fgo.solve (Gauss-Newton, course_lib.optim's scaled step and gradient tests
+    to `tol`), reweighted per satellite with a kernel; converged=True only when the last solve
+    converged and the weights settled, else the message says why. check_jacobian: the graph's
+    Jacobian against finite differences before iterating (course_lib.fgo.check_graph_jacobian)."""
     cfg = replace(config or RtkConfig(), **overrides)
-    xtol, gtol = optim.tolerances(tol, xtol, gtol)
+    optim.tolerances(tol)
     t_start = time.perf_counter()
     N = meas.n_epochs
     use, slips, arc, n_arc = arcs_of(meas, cfg)
-    X0, a0, good = _initial(meas, cfg, use, arc, n_arc)
-    X, a = X0.copy(), a0.copy()
-    S_acc = accel_psd_ecef(X0[np.argmax(good), :3], cfg.accel_psd_h_m2ps3, cfg.accel_psd_v_m2ps3)
-    t = meas.t_s
-    cache = {}
-    for k in range(1, N):
-        dt = t[k] - t[k - 1]
-        F = np.eye(6)
-        F[0:3, 3:6] = np.eye(3) * dt
-        cache[k] = (np.linalg.inv(np.linalg.cholesky(white_acceleration_q(dt, S_acc))), F)
-    if check_jacobian:
-        _check_jacobian(meas, cfg, use, arc, X, a, X0, a0, cache)
-    loss = cfg.loss_fn
-    n_x = 6 * N
-    history, status, why = [], Status.MAX_ITER, f"stopped after max_iter={max_iter} iterations"
-    e_prev, rel_prev, steps = np.inf, np.inf, 0
-    for k in range(max_iter + 1):
-        J, r, e = _linearize(meas, cfg, use, arc, X, a, X0, a0, loss, cache)
-        history.append(e)
-        try:
-            lu = spla.splu((J.T @ J).tocsc())
-        except RuntimeError:
-            status, why = Status.SINGULAR, "J^T J is singular (a variable without a factor that fixes it)"
-            break
-        dx = lu.solve(-np.asarray(J.T @ r))
-        cos, rel, _ = optim.optimality(J, r, np.r_[X.ravel(), a], dx)
-        if cos <= gtol or rel <= xtol:
-            status = Status.CONVERGED
-            why = (f"gradient test (cosine {cos:.2g} <= gtol={gtol:g})" if cos <= gtol
-                   else f"step test (Gauss-Newton step {rel:.2g} of ||D x|| <= xtol={xtol:g})")
-            if rel <= xtol:  # the step is at the rounding level of x: take it
-                X, a, steps = X + dx[:n_x].reshape(N, 6), a + dx[n_x:], steps + 1
-            break
-        if k == max_iter:
-            break
-        if abs(e_prev - e) <= 8 * np.finfo(float).eps * e and rel >= rel_prev:
-            status, why = Status.STALLED, "the cost is flat and the step stopped shrinking (rounding floor)"
-            break
-        X, a, steps = X + dx[:n_x].reshape(N, 6), a + dx[n_x:], steps + 1
-        e_prev, rel_prev = e, rel
-    J, r, cost = _linearize(meas, cfg, use, arc, X, a, X0, a0, loss, cache)
-    cos, _, g_norm = optim.optimality(J, r, np.r_[X.ravel(), a])
-    lu = spla.splu((J.T @ J).tocsc())
-    converged = status is Status.CONVERGED
-    msg = (f"{'converged' if converged else 'not converged'}: {why}; {steps} Gauss-Newton "
-           f"steps, gradient cosine {cos:.2g}, ||g||_inf = {g_norm:.3g}")
-    res = _fix_epochs(meas, cfg, use, arc, X, a, lu, n_x)
-    x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix, fst = res
-    return RtkResult(t, x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix, slips, converged, status, msg, "fgo",
-                     cost, history, {**cfg.as_dict(), "mode": "batch", "n_ambiguities": n_arc},
-                     time.perf_counter() - t_start, fst)
+    k0, p0 = start_epoch(meas, use)
+    B = RtkGraph(meas, cfg, use, arc, k0, p0, accel_psd_ecef(p0, cfg.accel_psd_h_m2ps3, cfg.accel_psd_v_m2ps3))
+    X0 = initial_states(meas, B, use, arc)
+    res, G, weights, why = solve_reweighted(B, 0, N - 1, X0, max_iter=max_iter, tol=tol, check_jacobian=check_jacobian)
+    X = res.x
+    converged = res.converged and why is None
+    status = res.status if why is None else Status.MAX_ITER
+    msg = (f"{'converged' if converged else 'not converged'}: {res.message}"
+           + (f"; {why}" if why else "") + f" ({res.iterations} Gauss-Newton steps in the last solve)")
+    Sig = block_marginals(G, X.ravel())
+    out = fix_batch(meas, cfg, B, use, arc, X, Sig, weights)
+    return RtkResult(meas.t_s, *out[:8], slips, converged, status, msg, "fgo", float(res.cost), list(res.costs),
+                     {**cfg.as_dict(), "mode": "batch", "n_ambiguities": n_arc}, time.perf_counter() - t_start, out[8])
 
 
-def _fix_epochs(meas, cfg, use, arc, X, a, lu, n_x):
-    """Per-epoch fixing from the batch solution and the blocks of (J^T J)^{-1} it needs."""
+def _segments(use, arc, eligible):
+    """Runs of consecutive epochs over which the set of (arc, eligible) in use does not change."""
+    keys = [tuple(sorted(zip(arc[k][use[k]].tolist(), eligible[k][use[k]].tolist()))) for k in range(use.shape[0])]
+    out, s0 = [], 0
+    for k in range(1, len(keys) + 1):
+        if k == len(keys) or keys[k] != keys[s0]:
+            out.append((s0, k - 1))
+            s0 = k
+    return out
+
+
+def fix_batch(meas, cfg, B: RtkGraph, use, arc, X, Sig, weights):
+    """Fix once per segment of unchanged arcs (module docstring); returns (x, cov, x_float, cov_float,
+    fixed, ratio, n_dd, n_fixed, fix_status)."""
     N = meas.n_epochs
-    n = lu.shape[0]
-    n_arc = n - n_x
-    # the blocks of (J^T J)^{-1} needed: the ambiguity columns, and each epoch's 6x6 state block
-    C_amb = lu.solve(np.eye(n)[:, n_x:]) if n_arc else np.zeros((n, 0))
-    P_states = np.empty((N, 6, 6))
-    for c0 in range(0, N, 64):
-        c1 = min(N, c0 + 64)
-        cols = lu.solve(np.eye(n)[:, 6 * c0:6 * c1])
-        for k in range(c0, c1):
-            P_states[k] = cols[6 * k:6 * k + 6, 6 * (k - c0):6 * (k - c0) + 6]
-    x_f = X.copy()
-    cov_f = np.full((N, 6, 6), np.nan)
-    x_rep = X.copy()
-    cov = np.full((N, 6, 6), np.nan)
-    fixed = np.zeros(N, bool)
-    ratio = np.full(N, np.nan)
-    n_dd = np.zeros(N, np.int64)
-    n_fix = np.zeros(N, np.int64)
-    status = np.full(N, "no solution", dtype=object)
     lock = lock_counts(arc, whole_arc=True)
+    elig = np.zeros(use.shape, bool)
     for k in range(N):
-        Pxx = P_states[k]
-        cov_f[k] = cov[k] = 0.5 * (Pxx + Pxx.T)
         idx = np.flatnonzero(use[k])
-        if idx.size < 4:
+        elig[k, idx] = ar_eligible(meas, k, idx, lock[k, idx], cfg)
+    x_f, cov_f = X[:, :6].copy(), Sig[:, :6, :6].copy()
+    x_rep, cov = x_f.copy(), cov_f.copy()
+    fixed, ratio = np.zeros(N, bool), np.full(N, np.nan)
+    n_dd, n_fix = np.zeros(N, np.int64), np.zeros(N, np.int64)
+    status = np.full(N, "no solution", dtype=object)
+
+    def epoch(k, a_given=None):
+        o = B.observation(k, X[k], weights.get(k))
+        if o is None:
             x_rep[k] = x_f[k] = np.nan
+            return None, None
+        idx, obs, R, _ = o
+        m = obs.n_dd
+        phase = replace(obs, r=obs.r[:m], J_pos=obs.J_pos[:m], J_amb=obs.J_amb[:m], R=R[:m, :m])
+        ia = 6 + B.slot_of[idx]
+        given = None
+        if a_given is not None:  # the segment's integers, per arc, as this epoch's DD rows
+            N_arc = np.array([a_given.get(int(arc[k, s]), np.nan) for s in idx])
+            ref_of_row = np.argmax(obs.D < 0, axis=1)
+            given = N_arc[obs.others] - N_arc[ref_of_row]
+        fv, x_rep[k], cov[k] = fix_epoch(phase, X[k, :6], Sig[k, :6, :6], X[k, ia], Sig[k][np.ix_(ia, ia)],
+                                         Sig[k, :6][:, ia], cfg, elig[k, idx], a_fixed_given=given)
+        n_dd[k], ratio[k], fixed[k], n_fix[k], status[k] = m, fv.ratio, fv.fixed, fv.n_fixed, fv.status
+        return fv, (idx, obs)
+
+    for s0, s1 in _segments(use, arc, elig):
+        km = (s0 + s1) // 2
+        fv, ctx = epoch(km)
+        if fv is None or not fv.fixed:
+            for k in range(s0, s1 + 1):
+                if k != km:
+                    epoch(k)  # not fixed at the middle: each epoch tries on its own
             continue
-        obs = dd_observation(meas, k, idx, X[k, :3], a[arc[k, idx]], sigma_phase_m=cfg.sigma_phase_m,
-                             sigma_pr_m=cfg.sigma_pr_m, use_code=False)
-        n_dd[k] = obs.n_dd
-        ja = arc[k, idx]
-        fv, x_rep[k], cov[k] = fix_epoch(obs, X[k], cov_f[k], a[ja], C_amb[n_x + ja][:, ja],
-                                         C_amb[6 * k:6 * k + 6][:, ja], cfg, ar_eligible(meas, k, idx, lock[k, idx], cfg))
-        ratio[k], fixed[k], n_fix[k], status[k] = fv.ratio, fv.fixed, fv.n_fixed, fv.status
+        idx, obs = ctx
+        # the integers per arc, relative to the middle epoch's reference of each constellation
+        ref_of_row = np.argmax(obs.D < 0, axis=1)
+        a_given = {}
+        for row in np.flatnonzero(np.isfinite(fv.a_fixed)):
+            a_given[int(arc[km, idx[ref_of_row[row]]])] = 0.0
+            a_given[int(arc[km, idx[obs.others[row]]])] = float(fv.a_fixed[row])
+        for k in range(s0, s1 + 1):
+            if k != km:
+                epoch(k, a_given)
+                ratio[k] = fv.ratio
     return x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix, status.astype(str)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .. import optim
 from .._validate import as_array
 from ..gnss import geometric_range
 
@@ -199,7 +200,8 @@ def sd_ranges(meas: RtkMeasurements, k: int, idx, pos_rover_ecef_m):
 # ---- code-only DD position (start values, and the cycle-slip test) -------------------------------
 
 def dd_code_position(meas: RtkMeasurements, k: int, idx, x0=None, *, iterations: int = 6):
-    """Rover position [m] from the DD pseudoranges of epoch k alone (Gauss-Newton, equal weights).
+    """Rover position [m] from the DD pseudoranges of epoch k alone (course_lib.optim.gauss_newton,
+    equal weights, at most `iterations` steps).
 
     idx: the satellites in use (at least 4, with at least 3 DDs). Raises ValueError otherwise."""
     idx = np.asarray(idx, dtype=np.int64)
@@ -209,14 +211,15 @@ def dd_code_position(meas: RtkMeasurements, k: int, idx, x0=None, *, iterations:
         raise ValueError(f"epoch {k}: fewer than 4 common satellites ({idx.size}) for an RTK position")
     z = D @ single_difference(meas.pr_rover_m[k, idx], meas.pr_base_m[k, idx])
     x = np.array(meas.base_pos_ecef_m if x0 is None else x0, dtype=float)
-    for _ in range(iterations):
-        h, J = sd_ranges(meas, k, idx, x)
-        H = D @ J
-        dx = np.linalg.lstsq(H, -(D @ h - z), rcond=None)[0]
-        x = x + dx
-        if np.linalg.norm(dx) < 1e-4:
-            break
-    return x
+
+    def residual(p):
+        return D @ sd_ranges(meas, k, idx, p)[0] - z
+
+    def jacobian(p):
+        return D @ sd_ranges(meas, k, idx, p)[1]
+
+    # a start position within a few km converges in a few steps; decimetres suffice for a start value
+    return optim.gauss_newton(residual, jacobian, x, max_iter=iterations, tol=1e-9, check_jacobian=False).x
 
 
 def _max_residual(A, y) -> float:
