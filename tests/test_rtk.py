@@ -456,7 +456,7 @@ def _permuted(m, perm):
     from dataclasses import replace
     ch = {name: getattr(m, name)[:, perm] for name in
           ("pr_rover_m", "pr_base_m", "phase_rover_cyc", "phase_base_cyc", "lli_rover", "lli_base", "el_deg",
-           "pos_sv_rover_ecef_m", "pos_sv_base_ecef_m", "truth_sd_ambiguity")}
+           "pos_sv_rover_ecef_m", "pos_sv_base_ecef_m", "truth_sd_ambiguity", "doppler_rover_hz", "snr_rover_dbhz")}
     ch.update({name: getattr(m, name)[perm] for name in ("sv", "system", "wavelength_m")})
     return replace(m, **ch)
 
@@ -504,3 +504,30 @@ def test_robust_solution_does_not_depend_on_satellite_order(solver):
         first = solver(_permuted(mj, np.r_[j, np.delete(np.arange(S), j)]), cfg)
         last = solver(_permuted(mj, np.r_[np.delete(np.arange(S), j), j]), cfg)
         assert np.nanmax(np.abs(first.x_float[:, :3] - last.x_float[:, :3])) < 1e-6
+
+
+# ---- the slip detector's rates ------------------------------------------------------------------
+
+def test_slip_detector_rates_static_canyon():
+    """Static receiver in the simulated canyon, 2 seeds x 60 s: at most 1 % false alarms on clean
+    rows and at most 5 % missed slips (all of 1 to 10 cycles), phase minus integrated Doppler."""
+    from course_lib.scenarios_rtk import rtk_scenario, slip_rates
+    rates = []
+    for seed in range(2):
+        m = rtk_scenario(seed, duration_s=60.0, static=True).rtk
+        rates.append(slip_rates(m, rtk.detect_cycle_slips(m), m.meta["truth_slips"]))
+    assert sum(r["n_slips"] for r in rates) >= 5
+    assert np.mean([r["false_alarm"] for r in rates]) <= 0.01
+    assert np.mean([r["missed"] for r in rates]) <= 0.05
+
+
+@pytest.mark.data
+def test_slip_detector_on_the_real_baseline(baseline):
+    """No false alarm on the clean real baseline; planted 5-cycle slips without LLI are found by the
+    time-differenced SD phase test (no Doppler in these files) at least 3 times in 4."""
+    from course_lib.scenarios_rtk import plant_slips, slip_rates
+    clean = slip_rates(baseline, rtk.detect_cycle_slips(baseline), np.zeros((baseline.n_epochs, baseline.n_sv), bool))
+    assert clean["false_alarm"] == 0.0
+    m, where = plant_slips(baseline, 5, n=20, seed=5)
+    r = slip_rates(m, rtk.detect_cycle_slips(m), where)
+    assert r["n_slips"] == 20 and r["missed"] <= 0.25

@@ -24,7 +24,9 @@ class RtkConfig:
     constant between slips. Fixing: ratio_threshold (LAMBDA ratio test), partial (partial fixing),
     hold (EKF only: fix-and-hold, the fixed DD ambiguities are fed back as measurements).
     Robustness: loss ("l2", "huber", "cauchy" ... or a course_lib.robust.Loss) and loss_k (its
-    width in sigmas of the whitened residual). Slips: slip_threshold_m (time-differenced SD phase test).
+    width in sigmas of the whitened residual). Slips (course_lib.rtk.detect_cycle_slips): slip_n_sigma, the
+    threshold in sigmas of the phase noise model (sigma_phase_m, elevation, time between epochs),
+    sigma_doppler_hz, the rover Doppler's 1-sigma (phase minus integrated Doppler).
     Start: sigma_pos0_m, sigma_vel0_mps around the first DD code solution.
     """
 
@@ -39,7 +41,8 @@ class RtkConfig:
     hold: bool = False
     loss: object = "l2"
     loss_k: float | None = None
-    slip_threshold_m: float = 0.05
+    slip_n_sigma: float = 5.0
+    sigma_doppler_hz: float = 0.1
     sigma_pos0_m: float = 30.0
     sigma_vel0_mps: float = 10.0
     max_gdop: float = 30.0
@@ -53,7 +56,7 @@ class RtkConfig:
 
     def __post_init__(self):
         for name in ("accel_psd_h_m2ps3", "accel_psd_v_m2ps3", "sigma_phase_m", "sigma_pr_m", "sigma_amb0_cyc",
-                     "ratio_threshold", "slip_threshold_m", "sigma_pos0_m", "sigma_vel0_mps", "max_gdop",
+                     "ratio_threshold", "slip_n_sigma", "sigma_doppler_hz", "sigma_pos0_m", "sigma_vel0_mps", "max_gdop",
                      "min_ar_sats", "min_lock_epochs", "chi2_alpha", "hold_var_cyc2", "amb_rw_cyc"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):

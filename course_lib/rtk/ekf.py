@@ -27,7 +27,8 @@ from .common import RtkConfig, RtkResult, accel_psd_ecef
 from dataclasses import replace as _replace
 
 from .fixing import ar_eligible, dd_observation, fix_epoch, robust_sd_weights
-from .measurements import RtkMeasurements, dd_code_position, detect_cycle_slips, single_difference
+from .fgo import slips_of
+from .measurements import RtkMeasurements, dd_code_position, single_difference
 
 __all__ = ["rtk_ekf"]
 
@@ -105,7 +106,7 @@ def rtk_ekf(meas: RtkMeasurements, config: RtkConfig | None = None, **overrides)
     t_start = time.perf_counter()
     N, S = meas.n_epochs, meas.n_sv
     use = meas.usable(cfg.elevation_mask_deg)
-    slips = detect_cycle_slips(meas, elevation_mask_deg=cfg.elevation_mask_deg, threshold_m=cfg.slip_threshold_m)
+    slips = slips_of(meas, cfg)
     loss = cfg.loss_fn
     n = 6 + S
     x = np.zeros(n)

@@ -55,11 +55,17 @@ def lock_counts(arc, *, whole_arc: bool = False) -> np.ndarray:
 
 def arcs_of(meas: RtkMeasurements, cfg: RtkConfig):
     """The rows a graph uses, the cycle slips and the ambiguity arcs: (use (N, m) bool, slips (N, m)
-    bool, arc (N, m) int, n_arc), under cfg's elevation mask and slip threshold."""
+    bool, arc (N, m) int, n_arc), under cfg's elevation mask and slip-detector settings."""
     use = meas.usable(cfg.elevation_mask_deg)
-    slips = detect_cycle_slips(meas, elevation_mask_deg=cfg.elevation_mask_deg, threshold_m=cfg.slip_threshold_m)
+    slips = slips_of(meas, cfg)
     arc, n_arc = ambiguity_arcs(use, slips)
     return use, slips, arc, n_arc
+
+
+def slips_of(meas: RtkMeasurements, cfg: RtkConfig):
+    """detect_cycle_slips with cfg's mask, phase noise model and thresholds (one call for every estimator)."""
+    return detect_cycle_slips(meas, elevation_mask_deg=cfg.elevation_mask_deg, n_sigma=cfg.slip_n_sigma,
+                              sigma_phase_m=cfg.sigma_phase_m, sigma_doppler_hz=cfg.sigma_doppler_hz)
 
 
 def ambiguity_arcs(use, slips):
@@ -117,7 +123,7 @@ def initial_states(meas: RtkMeasurements, B: RtkGraph, use, arc) -> np.ndarray:
 
 
 def solve_reweighted(B: RtkGraph, first: int, last: int, X, *, prior=None, max_iter: int = 20, tol: float = 1e-10,
-                     check_jacobian: bool = False, max_reweight: int = 10, weight_tol: float = 1e-3):
+                     check_jacobian: bool = False, max_reweight: int = 20, weight_tol: float = 1e-2):
     """Solve the graph of epochs first..last from X by course_lib.fgo.solve (Gauss-Newton, optim's
     stopping rules); with a kernel, reweight per satellite at the solution and solve again until no
     weight changes by more than weight_tol. prior: (mean, Sigma) on the first epoch (a window's

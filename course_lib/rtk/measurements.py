@@ -28,7 +28,7 @@ from ..gnss import geometric_range
 
 __all__ = ["RtkMeasurements", "FREQ_L1_HZ", "WAVELENGTH_L1_M", "single_difference", "reference_satellites",
            "dd_operator", "double_difference", "dd_covariance", "sigma_elevation_m", "detect_cycle_slips",
-           "dd_code_position", "sd_ranges"]
+           "dd_code_position", "sd_ranges", "slip_sigma_m"]
 
 FREQ_L1_HZ = 1575.42e6
 """GPS L1 carrier frequency [Hz]."""
@@ -222,23 +222,54 @@ def dd_code_position(meas: RtkMeasurements, k: int, idx, x0=None, *, iterations:
     return optim.gauss_newton(residual, jacobian, x, max_iter=iterations, tol=1e-9, check_jacobian=False).x
 
 
-def _max_residual(A, y) -> float:
-    sol = np.linalg.lstsq(A, y, rcond=None)[0]
-    return float(np.max(np.abs(y - A @ sol)))
+def _max_normalized(A, y, sig) -> float:
+    """Largest |residual| / sigma of the weighted least-squares fit of y (rows of A, 1-sigma sig)."""
+    sol = np.linalg.lstsq(A / sig[:, None], y / sig, rcond=None)[0]
+    return float(np.max(np.abs(y - A @ sol) / sig))
 
 
-def detect_cycle_slips(meas: RtkMeasurements, *, elevation_mask_deg: float = 15.0, threshold_m: float = 0.05,
-                       positions_ecef_m=None):
+def _leave_one_out(A, y, sig, n_sigma) -> np.ndarray:
+    """Rows kept (bool) after removing, one at a time, the row whose removal best explains the
+    others, while some normalized residual exceeds n_sigma."""
+    keep = np.ones(y.size, bool)
+    while keep.sum() > A.shape[1]:
+        if _max_normalized(A[keep], y[keep], sig[keep]) <= n_sigma:
+            break
+        cand = np.flatnonzero(keep)
+        trial = [(_max_normalized(A[keep & (np.arange(y.size) != c)], y[keep & (np.arange(y.size) != c)],
+                                  sig[keep & (np.arange(y.size) != c)]), c) for c in cand]
+        keep[min(trial)[1]] = False
+    return keep
+
+
+def slip_sigma_m(sigma_phase_m: float, el_deg, receivers: int = 2):
+    """1-sigma [m] of the time-differenced phase of one satellite between two epochs: two epochs of
+    `receivers` receivers' phase (2: a single difference rover - base; 1: the rover alone), each
+    with the elevation model sigma_elevation_m: sqrt(2 receivers) sigma_el(el)."""
+    return np.sqrt(2.0 * receivers) * sigma_elevation_m(sigma_phase_m, el_deg)
+
+
+def detect_cycle_slips(meas: RtkMeasurements, *, elevation_mask_deg: float = 15.0, n_sigma: float = 5.0,
+                       sigma_phase_m: float = 0.003, sigma_doppler_hz: float = 0.1, positions_ecef_m=None):
     """Cycle slips per (epoch, satellite): (N, S) bool, True where a new ambiguity starts.
 
-    Three sources: (1) the RINEX loss-of-lock bit (bit 0 of LLI) at the rover or the base;
+    Sources, each with a threshold from the phase noise model (sigma_phase_m per receiver at the
+    zenith, the elevation model sigma_elevation_m, the time between epochs):
+    (1) the RINEX loss-of-lock bit (bit 0 of LLI) at the rover or the base;
     (2) a satellite that was not usable at the previous epoch (a new arc);
-    (3) a jump of the time-differenced single-difference phase: between epochs k-1 and k,
-        Delta(lambda SD phi) - Delta(SD rho(p_k)) = -u . dp + dc + lambda Delta N
-    is fitted for dp (3) and one clock change dc per constellation by least squares; while a
-    residual exceeds threshold_m, the satellite whose removal best explains the others is flagged
-    (leave one out) and the fit repeated without it. The
-    phase noise is millimetres and a one-cycle slip 19 cm, so 5 cm separates them.
+    (3) where the rover has Doppler at both epochs (doppler_rover_hz, RINEX sign: D = -dphi/dt):
+        phase minus integrated Doppler, per satellite and on its own,
+            y = lambda (phi_k - phi_{k-1} + (D_{k-1} + D_k) dt / 2)    [m],
+        less its median over the satellites (the receiver clock, common to all), a slip where
+        |y| > n_sigma sqrt(2 sigma_el^2 + (lambda sigma_doppler_hz dt)^2 / 2). The
+        Doppler follows the carrier (reflections included), so multipath that moves the phase
+        smoothly moves the Doppler too and raises no alarm. The base (static, its position known)
+        gets the time-differenced phase test of (4) on its own;
+    (4) elsewhere, a jump of the time-differenced single-difference phase: between epochs k-1 and k,
+            Delta(lambda SD phi) - Delta(SD rho(p_k)) = -u . dp + dc + lambda Delta N
+        is fitted for dp (3) and one clock change per constellation by weighted least squares
+        (1-sigma slip_sigma_m(sigma_phase_m, el)); while a normalized residual exceeds n_sigma,
+        the satellite whose removal best explains the others is flagged (leave one out).
     positions_ecef_m (N, 3): approximate rover positions (default: DD code solutions per epoch).
     """
     use = meas.usable(elevation_mask_deg)
@@ -247,8 +278,36 @@ def detect_cycle_slips(meas: RtkMeasurements, *, elevation_mask_deg: float = 15.
     slip[0] |= use[0]
     lam = meas.wavelength_m[None, :]
     sd_phi = lam * single_difference(meas.phase_rover_cyc, meas.phase_base_cyc)
+    dop = meas.doppler_rover_hz
+    t = meas.t_s
+    base_m = lam * meas.phase_base_cyc
     for k in range(1, meas.n_epochs):
         idx = np.flatnonzero(use[k] & use[k - 1] & ~slip[k])
+        if idx.size == 0:
+            continue
+        dt = t[k] - t[k - 1]
+        el = meas.el_deg[k, idx]
+        has_dop = np.zeros(idx.size, bool) if dop is None else np.isfinite(dop[k, idx]) & np.isfinite(dop[k - 1, idx])
+        if has_dop.sum() >= 3:
+            i = idx[has_dop]
+            lam_i = meas.wavelength_m[i]
+            y = lam_i * (meas.phase_rover_cyc[k, i] - meas.phase_rover_cyc[k - 1, i]
+                         + 0.5 * (dop[k - 1, i] + dop[k, i]) * dt)
+            y -= np.median(y)  # the receiver clock's part, common to all satellites
+            sig = np.sqrt(slip_sigma_m(sigma_phase_m, el[has_dop], 1) ** 2 + 0.5 * (lam_i * sigma_doppler_hz * dt) ** 2)
+            slip[k, i[np.abs(y) > n_sigma * sig]] = True
+            # the base alone: static at a known position, one clock change per constellation
+            r_k = geometric_range(meas.base_pos_ecef_m, meas.pos_sv_base_ecef_m[k, i])[0]
+            r_k1 = geometric_range(meas.base_pos_ecef_m, meas.pos_sv_base_ecef_m[k - 1, i])[0]
+            yb = (base_m[k, i] - base_m[k - 1, i]) - (r_k - r_k1)
+            systems = np.unique(meas.system[i])
+            A = (meas.system[i][:, None] == systems[None, :]).astype(float)
+            sb = slip_sigma_m(sigma_phase_m, meas.el_deg[k, i], 1)
+            if i.size > A.shape[1]:
+                keep = _leave_one_out(A, yb, sb, n_sigma)
+                slip[k, i[~keep]] = True
+            idx = idx[~has_dop]
+            el = el[~has_dop]
         if idx.size < 5:
             continue
         if positions_ecef_m is not None:
@@ -263,14 +322,6 @@ def detect_cycle_slips(meas: RtkMeasurements, *, elevation_mask_deg: float = 15.
         y = (sd_phi[k, idx] - sd_phi[k - 1, idx]) - (rk - rk1)
         systems = np.unique(meas.system[idx])
         A = np.hstack([J, (meas.system[idx][:, None] == systems[None, :]).astype(float)])
-        keep = np.ones(idx.size, bool)
-        while keep.sum() > A.shape[1]:
-            if _max_residual(A[keep], y[keep]) <= threshold_m:
-                break
-            # leave-one-out: drop the satellite whose removal explains the rest best
-            cand = np.flatnonzero(keep)
-            worst = [(_max_residual(A[keep & (np.arange(idx.size) != c)], y[keep & (np.arange(idx.size) != c)]), c)
-                     for c in cand]
-            keep[min(worst)[1]] = False
+        keep = _leave_one_out(A, y, slip_sigma_m(sigma_phase_m, el), n_sigma)
         slip[k, idx[~keep]] = True
     return slip
