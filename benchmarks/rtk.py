@@ -123,8 +123,7 @@ def real_rows(step):
                          lib_float[1][fsel]))
     step("real baseline: DGNSS (DD code)")
     t1 = time.perf_counter()
-    use = meas.usable(CFG.elevation_mask_deg)
-    dg = np.array([rtk.dd_code_position(meas, k, np.flatnonzero(use[k])) for k in range(meas.n_epochs)])
+    dg = rtk.dd_code_positions(meas, CFG.elevation_mask_deg)
     rows.append(_row("real", "dgnss", "code", dg[ours_sel], np.zeros(ours_sel.sum(), bool), truth,
                      (time.perf_counter() - t1) / meas.n_epochs))
     return rows, t_read / meas.n_epochs, int(common.size), int(meas.n_epochs), int(len(libs["continuous"][0]))
@@ -151,15 +150,7 @@ def canyon_rows(seeds: int, duration_s: float, step):
                 runs[(name, kind)] = _row(dataset, name, kind, r.x[ok, :3], r.fixed[ok], truth[ok], r.time_s / m.n_epochs,
                                           r.x_float[ok, :3])
             t1 = time.perf_counter()
-            use = m.usable(cfg.elevation_mask_deg)
-            dg = np.full((m.n_epochs, 3), np.nan)
-            for k in range(m.n_epochs):
-                idx = np.flatnonzero(use[k])
-                if idx.size >= 4:
-                    try:
-                        dg[k] = rtk.dd_code_position(m, k, idx)
-                    except ValueError:
-                        pass
+            dg = rtk.dd_code_positions(m, cfg.elevation_mask_deg)
             ok = np.isfinite(dg[:, 0])
             runs[("dgnss", "filter")] = _row(dataset, "dgnss", "filter", dg[ok], np.zeros(ok.sum(), bool), truth[ok],
                                              (time.perf_counter() - t1) / m.n_epochs)

@@ -16,7 +16,7 @@ notebooks/16_rtk_carrier_phase.ipynb.
 Data: course_lib.rtk_data (real RINEX base + rover), course_lib.scenarios_rtk (simulated).
 """
 from .ils import LambdaCandidates, bootstrap_failure_rate, decorrelate, lambda_search, ltdl, ratio_test
-from .measurements import (FREQ_L1_HZ, WAVELENGTH_L1_M, RtkMeasurements, dd_code_position, dd_covariance,
+from .measurements import (FREQ_L1_HZ, WAVELENGTH_L1_M, RtkMeasurements, dd_code_position, dd_code_positions, dd_covariance,
                            dd_operator, detect_cycle_slips, double_difference, reference_satellites,
                            sd_ranges, sigma_elevation_m, single_difference)
 from .common import RtkConfig, RtkResult, accel_psd_ecef

@@ -18,14 +18,13 @@ unused, i.e. dropped from the update.
 from __future__ import annotations
 
 import time
+from dataclasses import replace as _replace
 
 import numpy as np
 
 from ..kalman import white_acceleration_q
 from ..optim import Status
 from .common import RtkConfig, RtkResult, accel_psd_ecef
-from dataclasses import replace as _replace
-
 from .fixing import ar_eligible, dd_observation, fix_epoch, robust_sd_weights
 from .fgo import slips_of
 from .measurements import RtkMeasurements, dd_code_position, single_difference

@@ -28,7 +28,7 @@ from ..gnss import geometric_range
 
 __all__ = ["RtkMeasurements", "FREQ_L1_HZ", "WAVELENGTH_L1_M", "single_difference", "reference_satellites",
            "dd_operator", "double_difference", "dd_covariance", "sigma_elevation_m", "detect_cycle_slips",
-           "dd_code_position", "sd_ranges", "slip_sigma_m"]
+           "dd_code_position", "dd_code_positions", "sd_ranges", "slip_sigma_m"]
 
 FREQ_L1_HZ = 1575.42e6
 """GPS L1 carrier frequency [Hz]."""
@@ -220,6 +220,19 @@ def dd_code_position(meas: RtkMeasurements, k: int, idx, x0=None, *, iterations:
 
     # a start position within a few km converges in a few steps; decimetres suffice for a start value
     return optim.gauss_newton(residual, jacobian, x, max_iter=iterations, tol=1e-9, check_jacobian=False).x
+
+
+def dd_code_positions(meas: RtkMeasurements, elevation_mask_deg: float = 15.0) -> np.ndarray:
+    """DGNSS: the DD code position of every epoch on its own (dd_code_position), (N, 3) [m], NaN
+    where an epoch has too few common satellites or DDs."""
+    use = meas.usable(elevation_mask_deg)
+    out = np.full((meas.n_epochs, 3), np.nan)
+    for k in range(meas.n_epochs):
+        try:
+            out[k] = dd_code_position(meas, k, np.flatnonzero(use[k]))
+        except ValueError:
+            pass
+    return out
 
 
 def _max_normalized(A, y, sig) -> float:
