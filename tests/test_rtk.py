@@ -161,12 +161,14 @@ def test_baseline_reading(baseline):
 @pytest.mark.data
 @pytest.mark.parametrize("solver", [rtk.rtk_ekf, rtk.rtk_fgo])
 def test_baseline_fix_rate_and_errors(baseline, solver):
-    """Targets: fix rate >= 95 %, fixed epochs <= 2 cm mean 3D error, float <= 0.15 m (RTKLIB:
-    99.1 %, 0.008 m, 0.101 m)."""
+    """Targets: validated fix rate >= 90 % with no wrong fix (> 10 cm), fixed epochs <= 2 cm mean 3D
+    error, float <= 0.15 m (RTKLIB: 99.1 % of its 115 epochs, 0.008 m, 0.101 m). The epochs not
+    fixed say why: GDOP above 30 (RTKLIB refuses those too) or ambiguities not yet locked."""
     res = solver(baseline)
     truth = baseline.truth_pos_ecef_m
     assert res.converged, res.message
-    assert res.fix_rate >= 0.95
+    assert res.fix_rate >= 0.90 and res.wrong_fixes(truth) == 0
+    assert set(res.fix_status[~res.fixed]) <= {"gdop", "satellites"}
     assert np.nanmean(res.errors_3d_m(truth, "fixed")) <= 0.02
     assert np.nanmean(res.errors_3d_m(truth, "float")) <= 0.15
 
@@ -276,9 +278,11 @@ def test_sliding_window_newest_epoch_equals_ekf(baseline):
     w3 = rtk.rtk_fgo_window(baseline, 3, iterations=5)
     w10 = rtk.rtk_fgo_window(baseline, 10, iterations=5)
     assert w10.converged, w10.message
-    assert np.nanmax(np.linalg.norm(w10.x_float[:, :3] - ekf.x_float[:, :3], axis=1)) < 1e-3
+    d = np.linalg.norm(w10.x_float[:, :3] - ekf.x_float[:, :3], axis=1)
+    # the EKF's first update is one Gauss-Newton step from the code solution, the window iterates
+    assert d[0] < 0.01 and np.nanmax(d[1:]) < 1e-3
     assert np.nanmax(np.linalg.norm(w3.x_float[:, :3] - w10.x_float[:, :3], axis=1)) < 1e-3
-    assert w10.fix_rate >= 0.95
+    assert w10.fix_rate >= 0.90 and w10.wrong_fixes(baseline.truth_pos_ecef_m) == 0
 
 
 def test_window_bad_input(baseline=None):
@@ -301,28 +305,23 @@ def test_rinex3_epoch_tags_exact():
     assert np.all(t % 1_000_000 == 0)
 
 
-def _flip_position_jacobian(monkeypatch, module):
-    """Plant the classic sign error in the DD factor used by `module`: J_pos = +e instead of -e."""
-    real = rtk.dd_observation
-
-    def wrong(*args, **kwargs):
-        obs = real(*args, **kwargs)
-        return type(obs)(**{**obs.__dict__, "J_pos": -obs.J_pos})
-
-    monkeypatch.setattr(module, "dd_observation", wrong)
-
-
 def test_graphs_catch_a_wrong_sign_jacobian(monkeypatch):
-    """A DD factor whose position Jacobian has the wrong sign is caught before any iteration, by the
-    batch graph (directional probes) and by the window (every column)."""
+    """A DD factor kind whose position Jacobian has the wrong sign is caught before any iteration,
+    by the batch graph and by the window (course_lib.fgo.check_graph_jacobian)."""
     from course_lib import optim
-    from course_lib.rtk import fgo as rtk_fgo_module
-    from course_lib.rtk import window as rtk_window_module
+    from course_lib.rtk import graph as rtk_graph
     from course_lib.scenarios_rtk import rtk_scenario
     m = rtk_scenario(4, duration_s=10.0, canyon=False).rtk
     assert rtk.rtk_fgo(m).converged and rtk.rtk_fgo_window(m, 3).converged
-    _flip_position_jacobian(monkeypatch, rtk_fgo_module)
-    _flip_position_jacobian(monkeypatch, rtk_window_module)
+    real = rtk_graph.eval_dd
+
+    def wrong(x, cols, data):
+        r, vals = real(x, cols, data)
+        vals = vals.copy()
+        vals[:, :3] *= -1.0
+        return r, vals
+
+    monkeypatch.setattr(rtk_graph, "eval_dd", wrong)
     with pytest.raises(optim.JacobianError):
         rtk.rtk_fgo(m)
     with pytest.raises(optim.JacobianError):
@@ -343,3 +342,192 @@ def test_graphs_say_why_they_stopped():
     assert not short.converged and short.status is Status.MAX_ITER and "without passing" in short.message
     with pytest.raises(ValueError, match="tol"):
         rtk.rtk_fgo(m, tol=-1.0)
+
+
+# ---- validation of fixes ------------------------------------------------------------------------
+
+@pytest.mark.data
+def test_gdop_limit_refuses_bad_geometry(baseline):
+    """The epochs of GDOP above 30 are refused ("gdop"); with the limit lifted they are fixed and
+    their Up errors reach centimetres beyond the rest (the reason RTKLIB refuses them)."""
+    truth = baseline.truth_pos_ecef_m
+    ok = rtk.rtk_fgo(baseline)
+    bad = ok.fix_status == "gdop"
+    assert 3 <= bad.sum() <= 10 and not ok.fixed[bad].any()
+    loose = rtk.rtk_fgo(baseline, max_gdop=1e9)
+    assert loose.fixed[bad].all()
+    e = loose.errors_3d_m(truth, "fixed")
+    assert np.nanmean(e[bad]) > 3 * np.nanmean(e[ok.fixed])
+
+
+def test_gdop_of_a_planted_geometry():
+    """GDOP: five satellites spread over the sky against five bunched in one direction."""
+    el = np.radians([80, 30, 30, 30, 30])
+    az = np.radians([0, 0, 90, 180, 270])
+    los = np.column_stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)])
+    spread = rtk.gdop(los, np.zeros(5))
+    bunched = rtk.gdop(los[[1]] + 1e-3 * np.random.default_rng(1).standard_normal((5, 3)), np.zeros(5))
+    assert 1.0 < spread < 5.0 and bunched > 30.0
+    assert rtk.gdop(los[:3], np.zeros(3)) == np.inf
+
+
+@pytest.mark.data
+def test_planted_wrong_integers_fail_the_chi_square_test(baseline):
+    """At a fixed epoch of the real baseline: the integers LAMBDA found pass every test; the same
+    vector with one DD ambiguity off by one cycle fails the chi-square test of the fixed residuals
+    and leaves the epoch float."""
+    from course_lib.rtk.fgo import arcs_of
+    m = baseline
+    cfg = rtk.RtkConfig()
+    res = rtk.rtk_fgo(m)
+    k = 60
+    assert res.fixed[k]
+    use, _, arc, _ = arcs_of(m, cfg)
+    idx = np.flatnonzero(use[k])
+    # the DD integers of epoch k from the fixed position, and SD ambiguities with D a_sd = them
+    lam = rtk.WAVELENGTH_L1_M
+    h, _ = rtk.sd_ranges(m, k, idx, res.x[k, :3])
+    sd_phi = lam * rtk.single_difference(m.phase_rover_cyc[k, idx], m.phase_base_cyc[k, idx])
+    D, others = rtk.dd_operator(m.system[idx], rtk.reference_satellites(m.system[idx], m.el_deg[k, idx]))
+    a_true = np.round(D @ (sd_phi - h) / lam)
+    a_sd = np.zeros(idx.size)
+    a_sd[others] = a_true
+    obs = rtk.dd_observation(m, k, idx, res.x[k, :3], a_sd, sigma_phase_m=cfg.sigma_phase_m,
+                             sigma_pr_m=cfg.sigma_pr_m, use_code=False)
+    n, x0 = idx.size, res.x[k]
+    args = (x0, np.eye(6) * 1e-4, a_sd, np.eye(n) * 1e-4, np.zeros((6, n)), cfg)
+    good, _, _ = rtk.fix_epoch(obs, *args, a_fixed_given=a_true)
+    assert good.fixed and good.status == "fixed" and good.chi2 < good.chi2_limit
+    wrong = a_true.copy()
+    wrong[0] += 1.0
+    bad, xb, _ = rtk.fix_epoch(obs, *args, a_fixed_given=wrong)
+    assert not bad.fixed and bad.status == "chi-square" and bad.chi2 > 10 * bad.chi2_limit
+    np.testing.assert_array_equal(xb, x0)
+
+
+def test_validation_tests_in_order():
+    """Each test can refuse a fix and names itself: too few eligible satellites (AR elevation mask,
+    lock count), the ratio test, the failure-rate option; a clean fix passes all."""
+    from course_lib.scenarios_rtk import rtk_scenario
+    m = rtk_scenario(4, duration_s=20.0, canyon=False).rtk
+    ok = rtk.rtk_ekf(m)
+    assert ok.fixed[-5:].all() and ok.wrong_fixes(m.truth_pos_ecef_m) == 0
+    assert set(ok.fix_status) <= {"fixed", "satellites", "ratio", "chi-square"}
+    assert (ok.fix_status[:4] == "satellites").all()              # locked < 5 epochs
+    high = rtk.rtk_ekf(m, ar_elevation_mask_deg=89.0)
+    assert not high.fixed.any() and (high.fix_status == "satellites").all()
+    strict = rtk.rtk_ekf(m, ratio_threshold=1e12)
+    assert not strict.fixed.any() and "ratio" in set(strict.fix_status)
+    # float ambiguities exactly at the true integers (ratio infinite) but imprecise (0.3 cycles):
+    # the ratio test passes, the failure-rate test from their covariance refuses
+    k = 5
+    idx = np.flatnonzero(m.usable(15.0)[k])
+    a_sd = m.truth_sd_ambiguity[k, idx]
+    obs = rtk.dd_observation(m, k, idx, m.truth_pos_ecef_m[k], a_sd, sigma_phase_m=0.003, sigma_pr_m=0.3,
+                             use_code=False)
+    x0 = np.r_[m.truth_pos_ecef_m[k], 0, 0, 0]
+    args = (obs, x0, np.eye(6), a_sd, np.eye(idx.size) * 0.09, np.zeros((6, idx.size)))
+    assert rtk.fix_epoch(*args, rtk.RtkConfig())[0].status == "fixed"
+    ff = rtk.fix_epoch(*args, rtk.RtkConfig(max_fail_rate=1e-3))[0]
+    assert ff.status == "failure rate" and ff.fail_rate > 0.1 and ff.ratio == np.inf
+    with pytest.raises(ValueError, match="max_fail_rate"):
+        rtk.RtkConfig(max_fail_rate=2.0)
+
+
+def test_bootstrap_failure_rate():
+    """Integer bootstrapping's failure rate against its definition: one ambiguity of sigma 0.1
+    cycle fails when |e| > 0.5 (2 Phi(-5) = 5.7e-7); against Monte Carlo for a correlated pair."""
+    from scipy.stats import norm
+    assert rtk.bootstrap_failure_rate([0.01]) == pytest.approx(2 * norm.sf(5.0), rel=1e-9)
+    Q = np.array([[0.09, 0.05], [0.05, 0.08]])
+    res = rtk.lambda_search(np.zeros(2), Q)
+    pf = rtk.bootstrap_failure_rate(res.d)
+    g = np.random.default_rng(3)
+    e = g.multivariate_normal(np.zeros(2), Q, 4000)
+    wrong = np.mean([np.any(rtk.lambda_search(x, Q, candidates=1).best != 0) for x in e])
+    assert wrong <= pf + 0.02 and pf < 0.5   # a bound on ILS's failure rate, and a sharp one
+    assert pf - wrong < 0.1
+
+
+# ---- robust weights per satellite ----------------------------------------------------------------
+
+def _permuted(m, perm):
+    """The same measurements with the satellites in another order."""
+    from dataclasses import replace
+    ch = {name: getattr(m, name)[:, perm] for name in
+          ("pr_rover_m", "pr_base_m", "phase_rover_cyc", "phase_base_cyc", "lli_rover", "lli_base", "el_deg",
+           "pos_sv_rover_ecef_m", "pos_sv_base_ecef_m", "truth_sd_ambiguity", "doppler_rover_hz", "snr_rover_dbhz")}
+    ch.update({name: getattr(m, name)[perm] for name in ("sv", "system", "wavelength_m")})
+    return replace(m, **ch)
+
+
+def test_robust_weights_per_satellite():
+    """A 5 cm phase error on one satellite: its weight falls, the clean satellites keep theirs, and
+    the weights are the same whichever satellite is the reference."""
+    from dataclasses import replace
+
+    from course_lib import robust
+    from course_lib.scenarios_rtk import rtk_scenario
+    m = rtk_scenario(4, duration_s=5.0, canyon=False).rtk
+    k, bad = 2, 3
+    idx = np.flatnonzero(m.usable(15.0)[k])
+    a = m.truth_sd_ambiguity[k, idx].copy()
+    a[bad] += 0.05 / m.wavelength_m[idx[bad]]
+    obs = rtk.dd_observation(m, k, idx, m.truth_pos_ecef_m[k], a, sigma_phase_m=0.003, sigma_pr_m=0.3,
+                             use_code=False)
+    h, _ = rtk.sd_ranges(m, k, idx, m.truth_pos_ecef_m[k])
+    lam = m.wavelength_m[idx]
+    e_sd = h + lam * a - lam * rtk.single_difference(m.phase_rover_cyc[k, idx], m.phase_base_cyc[k, idx])
+    loss = robust.get("cauchy", 2.3849)
+    weights = []
+    for ref in (obs.ref, {int(m.system[idx[0]]): 1 if obs.ref[int(m.system[idx[0]])] != 1 else 2}):
+        D, others = rtk.dd_operator(m.system[idx], {**obs.ref, **ref})
+        o = replace(obs, D=D, others=others, r=D @ e_sd, R=rtk.dd_covariance(D, obs.sigma_sd_phase_m))
+        weights.append(rtk.robust_sd_weights(o, loss)[1][0])
+    np.testing.assert_allclose(weights[0], weights[1], atol=1e-9)
+    w = weights[0]
+    assert w[bad] < 0.3 and np.argmin(w) == bad and np.median(np.delete(w, bad)) > 0.8
+
+
+@pytest.mark.parametrize("solver", [rtk.rtk_ekf, rtk.rtk_fgo])
+def test_robust_solution_does_not_depend_on_satellite_order(solver):
+    """The same 5 cm phase error on each satellite in turn: with that satellite first or last in the
+    data, the robust (Cauchy) solution is the same to 1e-6 m."""
+    from dataclasses import replace
+    from course_lib.scenarios_rtk import rtk_scenario
+    m = rtk_scenario(4, duration_s=12.0, canyon=False).rtk
+    cfg = rtk.RtkConfig(loss="cauchy", loss_k=2.3849)
+    S = m.n_sv
+    for j in np.flatnonzero(m.usable(15.0).all(0))[:2]:
+        mj = replace(m, phase_rover_cyc=m.phase_rover_cyc.copy())
+        mj.phase_rover_cyc[6:10, j] += 0.05 / m.wavelength_m[j]
+        first = solver(_permuted(mj, np.r_[j, np.delete(np.arange(S), j)]), cfg)
+        last = solver(_permuted(mj, np.r_[np.delete(np.arange(S), j), j]), cfg)
+        assert np.nanmax(np.abs(first.x_float[:, :3] - last.x_float[:, :3])) < 1e-6
+
+
+# ---- the slip detector's rates ------------------------------------------------------------------
+
+def test_slip_detector_rates_static_canyon():
+    """Static receiver in the simulated canyon, 2 seeds x 60 s: at most 1 % false alarms on clean
+    rows and at most 5 % missed slips (all of 1 to 10 cycles), phase minus integrated Doppler."""
+    from course_lib.scenarios_rtk import rtk_scenario, slip_rates
+    rates = []
+    for seed in range(2):
+        m = rtk_scenario(seed, duration_s=60.0, static=True).rtk
+        rates.append(slip_rates(m, rtk.detect_cycle_slips(m), m.meta["truth_slips"]))
+    assert sum(r["n_slips"] for r in rates) >= 5
+    assert np.mean([r["false_alarm"] for r in rates]) <= 0.01
+    assert np.mean([r["missed"] for r in rates]) <= 0.05
+
+
+@pytest.mark.data
+def test_slip_detector_on_the_real_baseline(baseline):
+    """No false alarm on the clean real baseline; planted 5-cycle slips without LLI are found by the
+    time-differenced SD phase test (no Doppler in these files) at least 3 times in 4."""
+    from course_lib.scenarios_rtk import plant_slips, slip_rates
+    clean = slip_rates(baseline, rtk.detect_cycle_slips(baseline), np.zeros((baseline.n_epochs, baseline.n_sv), bool))
+    assert clean["false_alarm"] == 0.0
+    m, where = plant_slips(baseline, 5, n=20, seed=5)
+    r = slip_rates(m, rtk.detect_cycle_slips(m), where)
+    assert r["n_slips"] == 20 and r["missed"] <= 0.25
