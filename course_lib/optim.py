@@ -280,6 +280,37 @@ def optimality(J, r, x, dx=None) -> tuple[float, float, float]:
     return cos, rel, gnorm
 
 
+# Printed measures resolve no more than the problem does: a scale-free measure below this is rounding.
+ROUNDING_FLOOR = 1e-10
+
+
+def measure_text(name: str, value: float, tol_name: str, tol: float) -> str:
+    """A convergence measure as a message prints it, the same on every CPU: "<= tol" where its test
+    holds, "< 1e-10" below the rounding floor of a relative quantity, else the value to 2 digits."""
+    if value <= tol:
+        return f"{name} <= {tol_name}={tol:g}"
+    if value < ROUNDING_FLOOR:
+        return f"{name} < {ROUNDING_FLOOR:g} ({tol_name}={tol:g})"
+    return f"{name} {value:.2g} ({tol_name}={tol:g})"
+
+
+def _promise_text(v: float) -> str:
+    return f"less than {ROUNDING_FLOOR:g}" if v < ROUNDING_FLOOR else f"at most {v:.2g}"
+
+
+def _power_of_ten_above(v: float) -> str:
+    return "0" if v == 0.0 else f"{10.0 ** np.ceil(np.log10(v)):.0e}"
+
+
+def _gradient_bound(J, e, cos, gtol) -> Optional[float]:
+    """The bound on ||g||_inf that the gradient cosine puts, from quantities that do not depend on
+    rounding: |g_j| = cos_j ||J_j|| ||r|| <= gtol max_j ||J_j|| sqrt(2 e) where cos <= gtol."""
+    if J is None or not np.isfinite(e) or not cos <= gtol:
+        return None
+    D = np.sqrt(diag_JtJ(J))
+    return gtol * (float(np.max(D)) if D.size else 0.0) * float(np.sqrt(2.0 * e))
+
+
 def tolerances(tol, xtol=None, gtol=None) -> tuple[float, float]:
     """(xtol, gtol) of the stopping rules: each is `tol` unless given; ValueError unless each is a
     non-negative number. Every solver of course_lib reads its tolerances through this."""
@@ -300,12 +331,19 @@ class _Run:
 
     def result(self, x, e, k, status: Status, why: str, J=None, cos=np.nan, rel=np.nan, gnorm=np.nan):
         conv = status is Status.CONVERGED
-        measures = (f"gradient cosine {cos:.2g} (gtol={self.gtol:g}), relative step {rel:.2g} "
-                    f"(xtol={self.xtol:g}), ||g||_inf = {gnorm:.3g}")
-        if conv:
-            msg = f"converged: {why}; {measures}"
+        if conv:  # the tests that hold, as bounds: values below a tolerance are rounding, CPU to CPU
+            held = [measure_text(*m) for m in (("gradient cosine", cos, "gtol", self.gtol),
+                                                ("relative step", rel, "xtol", self.xtol)) if m[1] <= m[3]]
+            bound = _gradient_bound(J, e, cos, self.gtol)
+            if bound is not None:
+                held.append(f"||g||_inf <= {_power_of_ten_above(bound)}")
+            msg = f"converged: {why}; {', '.join(held)}"
         else:
-            msg = f"not converged ({status.value}): {why}; reached {measures}"
+            floor = _gradient_bound(J, e, cos, ROUNDING_FLOOR)
+            gtext = f"||g||_inf = {gnorm:.2g}" if floor is None else f"||g||_inf <= {_power_of_ten_above(floor)}"
+            msg = (f"not converged ({status.value}): {why}; reached "
+                   f"{measure_text('gradient cosine', cos, 'gtol', self.gtol)}, "
+                   f"{measure_text('relative step', rel, 'xtol', self.xtol)}, {gtext}")
         return OptimResult(x, e, conv, k, msg, self.method, self.hist, self.P.n_fev, self.P.n_jev, status,
                            float(cos), float(rel), J)
 
@@ -317,8 +355,8 @@ class _Run:
                 return self.result(x, e, k, Status.SINGULAR, f"J is rank deficient at x ({_scaled_rank(J)} < "
                                    f"{self.P.n}): J^T J is singular, x is not determined by the data there (some "
                                    "unknowns are not observable; the stationary point may be a saddle)", J, cos, rel, gnorm)
-            why = (f"gradient test (cosine {cos:.2g} <= gtol)" if cos <= self.gtol
-                   else f"step test (Gauss-Newton step {rel:.2g} of ||D x|| <= xtol)")
+            why = ("gradient test (cosine <= gtol)" if cos <= self.gtol
+                   else "step test (Gauss-Newton step <= xtol ||D x||)")
             if self.method == "newton":
                 why = why.replace("Gauss-Newton", "Newton")
             return self.result(x, e, k, Status.CONVERGED, why, J, cos, rel, gnorm)
@@ -337,11 +375,13 @@ def _gn_step(solve, J, r, n):
 def _apply_last(P: _Problem, run: _Run, x, r, e, J, dx, k, mu=None):
     """The step test holds for the model step dx at x: apply that last, tiny step too (x + dx is
     closer still), unless it raises the cost (LM: unless it lowers it, as every accepted LM step
-    must; GN and Newton: by more than 1e-10 relative, the rounding of a cost at its minimum)."""
+    must; GN and Newton: by more than 1e-10 relative, the rounding of a cost at its minimum). LM's
+    decrease must exceed that rounding too: at a minimum the change is rounding alone, and deciding
+    on its sign would make the iteration count differ from CPU to CPU."""
     x_t = x + dx
     r_t = P.r(x_t)
     e_t = _cost(r_t) if np.all(np.isfinite(r_t)) else np.inf
-    if not (e_t < e if mu is not None else e_t <= e * (1.0 + 1e-10)):
+    if not (e_t < e * (1.0 - 1e-10) if mu is not None else e_t <= e * (1.0 + 1e-10)):
         return x, r, e, J, k
     J_t = P.J(x_t)
     run.hist.append(IterRecord(x_t.copy(), _cost(r_t), float(np.linalg.norm(dx)),
@@ -548,8 +588,8 @@ def levenberg_marquardt(residual: Residual, jacobian: Jacobian, x0, *, mu0: Opti
             if pred_gn <= stall_floor * e or mu > 1e300 or np.all(np.abs(dx) <= _EPS * np.abs(x)):
                 x, r, e, J, dx_gn, k = _polish(P, run, solve, x, r, e, J, dx_gn, k, mu)
                 return run.certify(x, e, k, J, r, dx_gn, fail_status=Status.STALLED,
-                                   fail_why="no step decreases the cost (the linear model promises at most "
-                                   f"{pred_gn / e if e > 0 else 0.0:.2g} relative)")
+                                   fail_why="no step decreases the cost (the linear model promises "
+                                   f"{_promise_text(pred_gn / e if e > 0 else 0.0)} relative)")
     return run.certify(x, e, k, J, r, _gn_step(solve, J, r, P.n), fail_status=Status.MAX_ITER,
                        fail_why=f"stopped after max_iter={max_iter} iterations")
 

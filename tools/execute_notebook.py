@@ -4,7 +4,10 @@
 Runs each notebook top to bottom in its own folder with a fresh kernel, stores the outputs, then
 removes what would break the notebook when opened unexecuted: widget-view outputs (their widget
 state is not saved, so JupyterLab would show "Error displaying widget: model not found") and any
-saved widget state. Prints the size of each notebook; fails if one exceeds 1.5 MB.
+saved widget state. The model solutions of practice exercises (collapsed code cells that call
+`yourturn.check`) keep no output and are collapsed in input and output: their check runs quietly
+and asserts, so a wrong solution still fails here and under nbval, and no student sees an answer
+printed under an exercise. Prints the size of each notebook; fails if one exceeds 1.5 MB.
 """
 from __future__ import annotations
 
@@ -39,6 +42,23 @@ def strip_widgets(nb) -> int:
     return removed
 
 
+def is_practice_solution(cell) -> bool:
+    """A practice exercise's model solution: a code cell with its input collapsed that calls the check."""
+    return (cell.get("cell_type") == "code" and "yourturn.check(" in "".join(cell.get("source", ""))
+            and bool(cell.get("metadata", {}).get("jupyter", {}).get("source_hidden")))
+
+
+def hide_practice_solutions(nb) -> int:
+    """Strip the outputs of every practice solution and collapse its input and output; return how many."""
+    n = 0
+    for cell in nb.cells:
+        if is_practice_solution(cell):
+            cell["outputs"] = []
+            cell.metadata.setdefault("jupyter", {}).update(source_hidden=True, outputs_hidden=True)
+            n += 1
+    return n
+
+
 def execute(path: Path, timeout: int = 600) -> None:
     nb = nbformat.read(path, as_version=4)
     env_before = os.environ.get("MPLBACKEND")
@@ -53,6 +73,7 @@ def execute(path: Path, timeout: int = 600) -> None:
         else:
             os.environ["MPLBACKEND"] = env_before
     removed = strip_widgets(nb)
+    hide_practice_solutions(nb)
     for cell in nb.cells:  # no per-cell timestamps: they change every run (and would reach the release)
         cell.metadata.pop("execution", None)
     nb.metadata["kernelspec"] = {"display_name": "Python 3 (ipykernel)", "language": "python", "name": "python3"}
