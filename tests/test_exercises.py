@@ -95,8 +95,8 @@ def exercise_cells(nb: dict) -> list[tuple[str, str]]:
                 nxt = cells[i + 1] if i + 1 < len(cells) else None
                 if nxt is None or not nxt.get("metadata", {}).get("jupyter", {}).get("source_hidden"):
                     problem = "no collapsed model-solution cell right after it"
-                elif key not in _keys_in("".join(nxt["source"])) or checks.OK_MARK not in _outputs_text(nxt):
-                    problem = "the collapsed solution cell does not check the same key with a ✓"
+                elif key not in _keys_in("".join(nxt["source"])):  # it asserts the check quietly: no output
+                    problem = "the collapsed solution cell does not check the same key"
             found.append((key, problem))
     return found
 

@@ -181,9 +181,8 @@ def problems(page, nb_path: Path | None = None, *, ran: bool, console_errors=())
             if w["hidden"] or w["w"] < 2 or w["h"] < 2:
                 found.append(f"{where}: a widget is not visible ({w['w']:.0f}x{w['h']:.0f} px, {w['cls'][:60]})")
         if ran and c["code"]:
-            if c.get("collapsed"):  # a collapsed model solution shows no prompt: it ran if it printed
-                if not c["outputs"]:
-                    found.append(f"{where}: a collapsed cell shows no output after Run All")
+            if c.get("collapsed"):  # a model solution asserts its check quietly: only a failure shows (above)
+                pass
             elif not re.fullmatch(r"\[\d+\]:", c["prompt"]):
                 found.append(f"{where}: did not run (prompt {c['prompt']!r})")
             elif source is not None and i < len(source) and WIDGET_CALL.search(source[i].source) \
