@@ -206,8 +206,8 @@ def rtk_fgo(meas: RtkMeasurements, config: RtkConfig | None = None, *, max_iter:
         cos, rel, _ = optim.optimality(J, r, np.r_[X.ravel(), a], dx)
         if cos <= gtol or rel <= xtol:
             status = Status.CONVERGED
-            why = (f"gradient test (cosine {cos:.2g} <= gtol={gtol:g})" if cos <= gtol
-                   else f"step test (Gauss-Newton step {rel:.2g} of ||D x|| <= xtol={xtol:g})")
+            why = (f"gradient test (cosine <= gtol={gtol:g})" if cos <= gtol  # values below a tolerance are rounding
+                   else f"step test (Gauss-Newton step <= xtol={xtol:g} of ||D x||)")
             if rel <= xtol:  # the step is at the rounding level of x: take it
                 X, a, steps = X + dx[:n_x].reshape(N, 6), a + dx[n_x:], steps + 1
             break
@@ -222,8 +222,9 @@ def rtk_fgo(meas: RtkMeasurements, config: RtkConfig | None = None, *, max_iter:
     cos, _, g_norm = optim.optimality(J, r, np.r_[X.ravel(), a])
     lu = spla.splu((J.T @ J).tocsc())
     converged = status is Status.CONVERGED
-    msg = (f"{'converged' if converged else 'not converged'}: {why}; {steps} Gauss-Newton "
-           f"steps, gradient cosine {cos:.2g}, ||g||_inf = {g_norm:.3g}")
+    msg = (f"converged: {why}; {steps} Gauss-Newton steps" if converged else
+           f"not converged: {why}; {steps} Gauss-Newton steps, "
+           f"{optim.measure_text('gradient cosine', cos, 'gtol', gtol)}, ||g||_inf = {g_norm:.2g}")
     res = _fix_epochs(meas, cfg, use, arc, X, a, lu, n_x)
     x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix = res
     return RtkResult(t, x_rep, cov, x_f, cov_f, fixed, ratio, n_dd, n_fix, slips, converged, status, msg, "fgo",
