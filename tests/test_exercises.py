@@ -54,7 +54,7 @@ def exercise_cells(nb: dict) -> list[tuple[str, str]]:
                     problem = "no collapsed model-solution cell right after it"
                 elif "solution" not in nxt.get("metadata", {}).get("tags", []):
                     problem = "the model-solution cell is not tagged 'solution'"
-                elif key not in _keys_in("".join(nxt["source"])):
+                elif key not in _keys_in("".join(nxt["source"])):  # it asserts the check quietly: no output
                     problem = "the collapsed solution cell does not check the same key"
             found.append((key, problem))
     return found
