@@ -3,7 +3,7 @@
 Floors (imports only go down; DESIGN.md):
   1   maths       lsq, optim, robust, rotations
   2a  models      geodesy, gnss, gnss_broadcast, gnss_corrections, process, imu, imu_calibration, ins, camera
-  2b  estimators  kalman, gnss_ekf, gnss_ins, fgo (package), rtk
+  2b  estimators  kalman (package, with the GNSS EKF), gnss_ins, fgo (package), rtk
   3   data        scenarios, datasets (package: formats and fetch), studies (estimators compared)
   side            plots, widgets (matplotlib / ipywidgets), checks, checks_camera, checks_assignment2, yourturn (exercises)
 

@@ -1,7 +1,7 @@
 """Motion and clock models of GNSS positioning (floor 2a, models). Derived in
 notebooks/09_kalman_filter.ipynb; the factor graph of notebooks/12_factor_graphs.ipynb uses the same.
 
-One model, two estimators: the EKF (course_lib.gnss_ekf) discretises it into F and Q, the factor
+One model, two estimators: the EKF (course_lib.kalman.gnss_ekf) discretises it into F and Q, the factor
 graph (course_lib.fgo) whitens the same Q into its motion and clock factors. `GnssMotionModel`
 holds every parameter under the one name both sides read, so "the same model on both sides"
 holds by construction:

@@ -62,6 +62,45 @@ def _ar1(rng, n, m, dt, tau):
     return lfilter([np.sqrt(1 - phi ** 2)], [1.0, -phi], w, axis=0)
 
 
+def _rover_ambiguities(rng, tracked, nlos, slip_prob: float, slip_lli_prob: float):
+    """The rover's integer ambiguities (N, S): one per arc, cycle slips inside arcs (ten times likelier
+    where the signal is reflected), and the LLI flags of arc starts and of the slips the receiver saw."""
+    N, S = tracked.shape
+    starts = tracked & ~np.vstack([np.zeros((1, S), bool), tracked[:-1]])
+    slip_p = np.where(nlos, slip_prob, slip_prob / 10.0)
+    slips = tracked & ~starts & (rng.random((N, S)) < slip_p)
+    jump = rng.integers(1, 11, (N, S)) * rng.choice([-1, 1], (N, S))
+    new_n = rng.integers(-2_000_000, 2_000_000, (N, S)).astype(float)
+    n_r = np.zeros((N, S))
+    cur = np.zeros(S)
+    for k in range(N):
+        cur = np.where(starts[k], new_n[k], cur)
+        cur = np.where(slips[k], cur + jump[k], cur)
+        n_r[k] = cur
+    lli = (starts | (slips & (rng.random((N, S)) < slip_lli_prob))).astype(np.int64)
+    return n_r, slips, lli
+
+
+def _base_receiver(rng, sc, t, baseline_m: float, sigma_base_pr_m: float, sigma_phase_m: float, lam):
+    """The base: static, open sky, baseline_m east of the rover's start; its position, the satellites
+    at its transmit times, which it sees, its ambiguities, code (m) and phase (cycles)."""
+    const = sc.constellation
+    N, S = t.size, const.n_sv
+    lla0 = geodesy.ecef_to_lla(sc.trajectory.pos_ecef_m[0])
+    p_b = geodesy.enu_to_ecef(np.array([baseline_m, 0.0, 0.0]), lla0)
+    pos_sv_b, _ = satellites_at_transmit(const, t, np.broadcast_to(p_b, (N, 3)))
+    el_b, _ = geodesy.elevation_azimuth(p_b[None, None, :], pos_sv_b)
+    seen_b = el_b >= sc.config.elevation_mask_deg
+    r_b = _sagnac_range(p_b, pos_sv_b)
+    clk_b = rng.uniform(-1e4, 1e4) + np.cumsum(rng.standard_normal(N)) * 0.1
+    n_b = rng.integers(-2_000_000, 2_000_000, S).astype(float)
+    pr_b = np.where(seen_b, r_b + clk_b[:, None] + sigma_elevation_m(sigma_base_pr_m, el_b)
+                    * rng.standard_normal((N, S)), np.nan)
+    ph_b = np.where(seen_b, (r_b + clk_b[:, None] + sigma_elevation_m(sigma_phase_m, el_b)
+                             * rng.standard_normal((N, S))) / lam + n_b, np.nan)
+    return p_b, pos_sv_b, seen_b, n_b, pr_b, ph_b
+
+
 def rtk_scenario(seed: int = 2021, *, duration_s: float = 300.0, baseline_m: float = 1000.0, canyon: bool = True,
                  sigma_phase_m: float = 0.003, phase_multipath_m: float = 0.005, slip_prob: float = 0.02,
                  slip_lli_prob: float = 0.7, iono_ppm: float = 1.0, tropo_ppm: float = 0.5,
@@ -100,19 +139,7 @@ def rtk_scenario(seed: int = 2021, *, duration_s: float = 300.0, baseline_m: flo
     e_white = sigma_elevation_m(sigma_phase_m, np.nan_to_num(el_r, nan=90.0)) * rng.standard_normal((N, S))
     e_mp = phase_multipath_m / sin_r * _ar1(rng, N, S, dt, 20.0)
     e_phi = e_white + e_mp + e_nlos
-    # ambiguities: one per arc, slips inside arcs
-    starts = tracked & ~np.vstack([np.zeros((1, S), bool), tracked[:-1]])
-    slip_p = np.where(nlos, slip_prob, slip_prob / 10.0)
-    slips = tracked & ~starts & (rng.random((N, S)) < slip_p)
-    jump = rng.integers(1, 11, (N, S)) * rng.choice([-1, 1], (N, S))
-    new_n = rng.integers(-2_000_000, 2_000_000, (N, S)).astype(float)
-    n_r = np.zeros((N, S))
-    cur = np.zeros(S)
-    for k in range(N):
-        cur = np.where(starts[k], new_n[k], cur)
-        cur = np.where(slips[k], cur + jump[k], cur)
-        n_r[k] = cur
-    lli = (starts | (slips & (rng.random((N, S)) < slip_lli_prob))).astype(np.int64)
+    n_r, slips, lli = _rover_ambiguities(rng, tracked, nlos, slip_prob, slip_lli_prob)
     pr_r = np.where(tracked, rng_true + bias + err_pr + d_tropo + d_iono, np.nan)
     # Doppler from the carrier loop: the rate of the phase without its slips, white noise and the
     # jumps where a reflection appears or leaves (multipath included), RINEX sign D = -dphi/dt,
@@ -121,19 +148,8 @@ def rtk_scenario(seed: int = 2021, *, duration_s: float = 300.0, baseline_m: flo
     dop_r = (-np.gradient(phase_clean, t, axis=0, edge_order=2) if N > 2 else np.full((N, S), np.nan)) \
         + sigma_doppler_hz * rng.standard_normal((N, S))
     ph_r = np.where(tracked, (rng_true + bias + d_tropo - d_iono + e_phi) / lam + n_r, np.nan)
-    # base: static, open sky, baseline_m east of the rover's start
-    lla0 = geodesy.ecef_to_lla(sc.trajectory.pos_ecef_m[0])
-    p_b = geodesy.enu_to_ecef(np.array([baseline_m, 0.0, 0.0]), lla0)
-    pos_sv_b, _ = satellites_at_transmit(const, t, np.broadcast_to(p_b, (N, 3)))
-    el_b, _ = geodesy.elevation_azimuth(p_b[None, None, :], pos_sv_b)
-    seen_b = el_b >= sc.config.elevation_mask_deg
-    r_b = _sagnac_range(p_b, pos_sv_b)
-    clk_b = rng.uniform(-1e4, 1e4) + np.cumsum(rng.standard_normal(N)) * 0.1
-    n_b = rng.integers(-2_000_000, 2_000_000, S).astype(float)
-    pr_b = np.where(seen_b, r_b + clk_b[:, None] + sigma_elevation_m(sigma_base_pr_m, el_b)
-                    * rng.standard_normal((N, S)), np.nan)
-    ph_b = np.where(seen_b, (r_b + clk_b[:, None] + sigma_elevation_m(sigma_phase_m, el_b)
-                             * rng.standard_normal((N, S))) / lam + n_b, np.nan)
+    p_b, pos_sv_b, seen_b, n_b, pr_b, ph_b = _base_receiver(rng, sc, t, baseline_m, sigma_base_pr_m, sigma_phase_m,
+                                                            lam)
     pos_sv_r = np.full((N, S, 3), np.nan)
     pos_sv_r[ep, sj] = m.pos_sv_ecef_m
     tow = m.tow_s if np.all(np.isfinite(m.tow_s)) else t

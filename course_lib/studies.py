@@ -9,7 +9,7 @@ import numpy as np
 from . import gnss
 from .fgo import (ROBUST_CONFIG, FactorGraph, GnssFgoConfig, StateLayout, initial_states, sliding_window, solve,
                   solve_gnss)
-from .gnss_ekf import gnss_ekf
+from .kalman import gnss_ekf
 
 __all__ = ["window_study", "gain_split", "epochwise_robust", "decomposition_grid", "paper_rows", "grid_model",
            "grid_json", "format_grid", "GRID_LOSSES", "GRID_K", "GRID_ESTIMATORS", "GRID_FIELDS"]
@@ -22,7 +22,7 @@ def window_study(meas: gnss.GnssMeasurements, *, windows=(5, 10, 30), config: Gn
 
     lagged=True reports each epoch when it leaves the window (a fixed-lag smoother, as windowed FGO
     is used for smoothing); the causal (newest-state) estimates are returned under '... causal'.
-    The EKF is gnss_ekf.gnss_ekf with its defaults (the same process and noise models)."""
+    The EKF is kalman.gnss_ekf with its defaults (the same process and noise models)."""
     config = config or GnssFgoConfig(**ROBUST_CONFIG)
     out = {"EKF": gnss_ekf(meas).pos_ecef_m}
     layout = config.layout(meas)

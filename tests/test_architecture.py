@@ -23,7 +23,7 @@ FLOOR = {
     "lsq": 1, "optim": 1, "robust": 1, "rotations": 1,
     "geodesy": 2, "gnss": 2, "gnss_broadcast": 2, "gnss_corrections": 2, "process": 2, "imu": 2,
     "imu_calibration": 2, "ins": 2, "ins_error_model": 2, "camera": 2,
-    "kalman": 2.5, "gnss_ekf": 2.5, "gnss_ins": 2.5, "fgo": 2.5, "rtk": 2.5, "preintegration": 2.5,
+    "kalman": 2.5, "gnss_ins": 2.5, "fgo": 2.5, "rtk": 2.5, "preintegration": 2.5,
     "gnss_ins_graph": 2.5,
     "scenarios": 3, "scenarios_rtk": 3, "constellation": 3, "datasets": 3, "rtk_data": 3, "studies": 3,
 }

@@ -649,10 +649,10 @@ def test_window_without_prior_starts_where_the_ekf_does():
     first fix: on the canyon drive of seed 8 (14 epochs of too few satellites at the start) both
     have no estimate there, and window 1 then tracks the EKF (the same models; it had diverged to
     14 km when it started from the interpolated guess)."""
-    from course_lib import gnss_ekf, studies
+    from course_lib import kalman, studies
     meas = scenarios.urban_canyon(seed=8, duration_s=40.0).meas
     model = studies.grid_model("none")
-    ekf = gnss_ekf.gnss_ekf(meas, model)
+    ekf = kalman.gnss_ekf(meas, model)
     sw = fgo.sliding_window(meas, 1, model)
     none_ekf = np.isnan(ekf.pos_ecef_m[:, 0])
     assert none_ekf[:10].all() and not none_ekf.all()

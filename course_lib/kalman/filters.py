@@ -1,34 +1,7 @@
-"""Kalman filtering (floor 2b, estimators). Derived in notebooks/09_kalman_filter.ipynb.
+"""The Kalman filter, the EKF, the RTS smoother and the innovation gates (course_lib.kalman, floor 2b).
 
-The Kalman filter is the MAP estimator of the lecture under its two assumptions: the state is a
-first-order Markov process, x_k = F x_{k-1} + w_k, and every density is Gaussian, w_k ~ N(0, Q),
-z_k = H x_k + v_k, v_k ~ N(0, R). The two steps, in the lecture's notation:
-
-  predict   x^- = F x^+                      P^- = F P^+ F^T + Q
-  update    y = z - H x^-  (innovation)      S = H P^- H^T + R
-            K = P^- H^T S^{-1}               x^+ = x^- + K y
-            P^+ = (I - K H) P^- (I - K H)^T + K R K^T          (Joseph form)
-
-The Joseph form is used because it keeps P symmetric positive semi-definite in floating point and
-is exact for any gain K, not only the optimal one. The extended Kalman filter (EKF) replaces F x
-by f(x) and H x by h(x), with F and H the Jacobians at the current estimate; the iterated EKF
-relinearizes h within one update (Gauss-Newton on the update's MAP cost).
-
-Robust updates use the losses of course_lib.robust, the same objects as the factor graph's
-kernels: each component's normalized innovation u_i = y_i / sqrt(S_ii) gives the IRLS weight
-w_i = loss.weight(u_i), and the component's noise is scaled by 1 / w_i (R_ij <- R_ij / sqrt(w_i w_j)):
-Huber scales R_i by max(1, |u_i| / k) (bounded influence), Cauchy by 1 + (u_i / k)^2
-(redescending), robust.CauchyLike by max(1, u_i^2 / k^2) (the historic "inflate" gate). The hard
-chi-square gate leaves the components with u_i^2 above chi2_gate(probability) out.
-
-Contents
-  KalmanFilter, ExtendedKalmanFilter   the two filters (attributes x, P, F, Q, H, R, K, y, S);
-                                        public steps predict / update, predict_to / update_innovation
-  chi2_gate                             innovation gate: a chi-square quantile for y_i^2 / S_ii
-  robust_scales                         the noise scale factors of a robust update
-  rts_smoother, RtsResult               Rauch-Tung-Striebel fixed-interval smoother
-  white_acceleration_q, clock_q, gnss_process_model   re-exported from course_lib.process
-  gnss_ekf, GnssEkfResult               re-exported from course_lib.gnss_ekf (the GNSS EKF)
+The equations are in the package's docstring (course_lib.kalman) and derived in
+notebooks/09_kalman_filter.ipynb; the GNSS EKF (course_lib.kalman.gnss_filter) is built on these steps.
 """
 from __future__ import annotations
 
@@ -37,23 +10,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from ._validate import as_array, as_spd, as_vector
-from .process import clock_q, gnss_process_model, sym_psd, white_acceleration_q
-from . import robust
-from .robust import CauchyLike
+from .._validate import as_array, as_spd, as_vector
+from ..process import clock_q, gnss_process_model, sym_psd, white_acceleration_q
+from .. import robust
+from ..robust import CauchyLike
 
 __all__ = [
     "KalmanFilter", "ExtendedKalmanFilter", "rts_smoother", "RtsResult", "white_acceleration_q",
-    "clock_q", "gnss_process_model", "gnss_ekf", "GnssEkfResult", "GnssEkf", "chi2_gate", "robust_scales",
+    "clock_q", "gnss_process_model", "chi2_gate", "robust_scales",
 ]
-
-
-def __getattr__(name):  # the GNSS EKF lives in course_lib.gnss_ekf (built on this module)
-    if name in ("gnss_ekf", "GnssEkfResult", "GnssEkf", "GATINGS"):
-        from . import gnss_ekf as _g
-
-        return getattr(_g, name)
-    raise AttributeError(f"module 'course_lib.kalman' has no attribute {name!r}")
 
 
 # ---- input checks --------------------------------------------------------------------------------
@@ -283,7 +248,7 @@ class ExtendedKalmanFilter(_GaussianFilter):
     update:  y = z - h(x^-), H = dh/dx at x^-, then the same K, S and Joseph-form update as the KF;
     with iterations > 1 the iterated EKF (relinearized at each new estimate within the update).
     Attributes as KalmanFilter (x, P, F, Q, H, R, K, y, S, nis). Derived in
-    notebooks/09_kalman_filter.ipynb; the GNSS EKF (course_lib.gnss_ekf) is built on it.
+    notebooks/09_kalman_filter.ipynb; the GNSS EKF (course_lib.kalman.gnss_filter) is built on it.
     """
 
     def __init__(self, x0, P0, Q=None, R=None):

@@ -6,7 +6,7 @@ State (contract order) x = [p (ECEF m, 3), v (ECEF m/s, 3), b_1..b_ns (m), d (m/
 bias per constellation in `meas.systems` and one common clock drift.
 
 The filter is the class GnssEkf, one method per step (initialize, predict, absorb_clock_jump,
-update, run), on course_lib.kalman.ExtendedKalmanFilter's public steps; gnss_ekf(meas, ...) runs it.
+update, run), on course_lib.kalman.ExtendedKalmanFilter's public steps (kalman/filters.py); gnss_ekf(meas, ...) runs it.
 Its model is a course_lib.process.GnssMotionModel, the object the factor graph reads too
 (fgo.GnssFgoConfig is one), so the EKF and the FGO share one motion, clock and noise model.
 """
@@ -17,13 +17,12 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from . import gnss
-from ._validate import positive
-from .kalman import ExtendedKalmanFilter, chi2_gate, rts_smoother
-from .optim import Status
-from .process import GnssMotionModel
-from . import robust
-from .robust import CauchyLike
+from .. import gnss, robust
+from .._validate import positive
+from ..optim import Status
+from ..process import GnssMotionModel
+from ..robust import CauchyLike
+from .filters import ExtendedKalmanFilter, chi2_gate, rts_smoother
 
 __all__ = ["GnssEkf", "GnssEkfResult", "gnss_ekf", "GATINGS", "EPOCH_STATUS"]
 
