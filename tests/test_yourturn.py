@@ -8,6 +8,7 @@ any copyable form (:func:`course_lib.checks.find_values`, the scanner the editio
 The public face of an exercise gives no way to the expected value."""
 from __future__ import annotations
 
+import ast
 import json
 import re
 from pathlib import Path
@@ -37,7 +38,9 @@ def notebook_functions() -> dict[str, object]:
             keys = re.findall(r"yourturn\.check\(\s*[\"']([0-9]{2}\.\w+)[\"']", src)
             if "solution" not in cell.get("metadata", {}).get("tags", []) or "def " not in src or not keys:
                 continue
-            code = "\n".join(ln for ln in src.splitlines() if not ln.startswith("yourturn."))
+            lines = src.splitlines()
+            keep = [n for n in ast.parse(src).body if "yourturn" not in ast.get_source_segment(src, n)]
+            code = "\n".join("\n".join(lines[n.lineno - 1:n.end_lineno]) for n in keep)   # the check left out
             ns = {"np": np, "gnss": gnss}
             exec(compile(code, f"{path.name} solution of {keys[0]}", "exec"), ns)
             fns = [v for k, v in ns.items() if callable(v) and getattr(v, "__module__", None) is None
