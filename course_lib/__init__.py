@@ -1,6 +1,6 @@
 """course_lib: the small shared library of *Estimation for Navigation: from least squares to factor graphs*.
 
-Floors (imports only go down; DESIGN.md):
+Floors (imports only go down; CONTRIBUTING.md):
   1   maths       lsq, optim, robust, rotations
   2a  models      geodesy, gnss, gnss_broadcast, gnss_corrections, process, imu, imu_calibration, ins, camera
   2b  estimators  kalman (package, with the GNSS EKF), gnss_ins, fgo (package), rtk

@@ -1,4 +1,4 @@
-"""The house rules of DESIGN.md, checked on the source: floors, headless imports, public names only
+"""The house rules of CONTRIBUTING.md, checked on the source: floors, headless imports, public names only
 across a module's border, module and function size, environment pins. Each rule is a function of a
 source tree, and the self-tests at the end plant every forbidden arrow in a temporary copy of the
 library and see it caught."""
@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PKG = ROOT / "course_lib"
 
-# DESIGN.md's floors. 1 maths; 2 models; 2.5 estimators (they import models, never the other way);
+# The floors of CONTRIBUTING.md. 1 maths; 2 models; 2.5 estimators (they import models, never the other way);
 # 3 data and studies. Modules whose name starts with "_" are the package's private helpers (0).
 FLOOR = {
     "lsq": 1, "optim": 1, "robust": 1, "rotations": 1,
@@ -104,7 +104,7 @@ def floor_problems(pkg: Path) -> list[str]:
         if me.startswith("_"):
             continue
         if me not in FLOOR and me not in SIDE:
-            found.append(f"{path.relative_to(pkg)}: module '{me}' is on no floor of DESIGN.md")
+            found.append(f"{path.relative_to(pkg)}: module '{me}' is on no floor of CONTRIBUTING.md")
             continue
         for name, _, line in imports_of(pkg, path):
             where = f"{path.relative_to(pkg)}:{line}"
