@@ -474,8 +474,8 @@ def test_planted_import_cycle_is_caught(tree):
 
 def test_planted_lazy_cycle_inside_a_function_is_caught(tree):
     """A lazy re-export (an import inside a function) closes a cycle as soon as it has run."""
-    _append(tree / "course_lib" / "kalman.py", "def _planted():\n    from . import gnss_ins\n    return gnss_ins")
-    assert any("kalman" in p and "gnss_ins" in p for p in cycle_problems(tree / "course_lib"))
+    _append(tree / "course_lib" / "geodesy.py", "def _planted():\n    from . import gnss\n    return gnss")
+    assert any("geodesy" in p and "gnss" in p for p in cycle_problems(tree / "course_lib"))
 
 
 def test_planted_import_module_cycle_is_caught(tree):
