@@ -197,7 +197,8 @@ def build_lc_graph(pims, R_ref, pos_fix_m, sigma_fix_m: float, fix_mask=None, *,
 
 @dataclass
 class InertialResult(StateViews):
-    """x (N, 15) [p, v, phi, b_a, b_g]; R_nb (N, 3, 3) attitudes C_b^n; converged / status / message
+    """x (N, 15) [p, v, phi, b_a, b_g]; R_nb (N, 3, 3) attitudes C_b^n; cov: the newest state's
+    covariance (batch); converged / status / message
     / iterations as course_lib.fgo (first-order optimality); fgo: the underlying FgoResult (batch)
     or None; iterations_per_window (window runs)."""
 
@@ -210,6 +211,12 @@ class InertialResult(StateViews):
     iterations: int
     fgo: object = None
     iterations_per_window: np.ndarray | None = None
+
+    @property
+    def cov(self):
+        """Covariance of the newest state (15, 15), in the graph's error coordinates, as
+        course_lib.fgo.FgoResult.cov (batch); None for window runs, which keep no joint covariance."""
+        return None if self.fgo is None else self.fgo.cov
 
     @property
     def att_rpy_rad(self) -> np.ndarray:

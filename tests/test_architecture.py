@@ -555,7 +555,8 @@ def test_pyproject_declares_every_package_the_library_imports():
     """A plain `pip install .` must give a working course_lib (datasets.fetch needs pooch and requests)."""
     import tomllib
 
-    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    deps = project["dependencies"] + [d for extra in project.get("optional-dependencies", {}).values() for d in extra]
     declared = {re.split(r"[<>=!~;\[ ]", d, maxsplit=1)[0].strip().lower() for d in deps}
     missing = sorted(n for n in third_party_imports(PKG) if _DIST_OF.get(n, n).lower() not in declared)
     assert missing == [], f"course_lib imports {missing}, which pyproject.toml does not declare"
