@@ -1,10 +1,28 @@
 """The EKF-vs-FGO experiments (floor 3): the paper's window table, the gain split and the
 decomposition grid. Used by notebooks/13_ekf_vs_fgo.ipynb, notebooks/14_real_urban_canyon.ipynb
 and benchmarks/ekf_vs_fgo.py, benchmarks/urban_canyon.py.
+
+The studies take seconds to minutes. Where ``$COURSE_CACHE_DIR`` names a folder (the test run sets
+one, so that a notebook's studies computed under nbval are read back by the browser's Run All and by
+the library tests), each result is kept there, keyed by the study's arguments, the hash of
+course_lib's source (:func:`library_version`) and the numpy and scipy versions: a changed input or
+a changed library computes afresh. Without it (the default: benchmarks time real runs) every call
+computes.
 """
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import functools
+import hashlib
+import inspect
+import os
+import pickle
+import tempfile
+from pathlib import Path
+
 import numpy as np
+import scipy
 
 from . import gnss
 from .fgo import (ROBUST_CONFIG, FactorGraph, GnssFgoConfig, StateLayout, initial_states, sliding_window, solve,
@@ -12,9 +30,124 @@ from .fgo import (ROBUST_CONFIG, FactorGraph, GnssFgoConfig, StateLayout, initia
 from .gnss_ekf import gnss_ekf
 
 __all__ = ["window_study", "gain_split", "epochwise_robust", "decomposition_grid", "paper_rows", "grid_model",
-           "grid_json", "format_grid", "GRID_LOSSES", "GRID_K", "GRID_ESTIMATORS", "GRID_FIELDS"]
+           "grid_json", "format_grid", "GRID_LOSSES", "GRID_K", "GRID_ESTIMATORS", "GRID_FIELDS", "cache_dir",
+           "library_version"]
+
+CACHE_ENV = "COURSE_CACHE_DIR"
 
 
+# ---- the cache of the studies' results -------------------------------------------------------------
+
+def cache_dir() -> Path | None:
+    """The folder of the studies' cached results ($COURSE_CACHE_DIR/studies), or None (no cache)."""
+    base = os.environ.get(CACHE_ENV, "").strip()
+    return Path(base) / "studies" if base else None
+
+
+def library_version(root=None) -> str:
+    """SHA-256 of the library's source: every .py file under `root` (default: course_lib), by path.
+    Read at each call (milliseconds), so an edited module is seen without a restart."""
+    root = Path(__file__).resolve().parent if root is None else Path(root)
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        if "__pycache__" not in p.parts:
+            h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _feed(h, obj) -> None:
+    """Hash `obj` by value: scalars by exact repr, arrays by dtype, shape and bytes, containers and
+    dataclasses by their items. Anything else raises TypeError (that call is not cached)."""
+    if obj is None or isinstance(obj, (bool, int, float, complex, str, bytes, np.generic)):
+        h.update(f"{type(obj).__name__}:{obj!r};".encode())
+    elif isinstance(obj, np.ndarray):
+        h.update(f"ndarray:{obj.dtype.str}:{obj.shape};".encode())
+        if obj.dtype.hasobject:
+            for x in obj.ravel():
+                _feed(h, x)
+        else:
+            h.update(np.ascontiguousarray(obj).tobytes())
+    elif isinstance(obj, (list, tuple)):
+        h.update(f"{type(obj).__name__}[{len(obj)}];".encode())
+        for x in obj:
+            _feed(h, x)
+    elif isinstance(obj, dict):
+        h.update(f"dict[{len(obj)}];".encode())
+        for k in sorted(obj, key=repr):
+            _feed(h, k)
+            _feed(h, obj[k])
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        h.update(f"{type(obj).__module__}.{type(obj).__qualname__};".encode())
+        for f in dataclasses.fields(obj):
+            _feed(h, f.name)
+            _feed(h, getattr(obj, f.name))
+    else:
+        raise TypeError(f"cannot hash a {type(obj).__name__} by value")
+
+
+@contextlib.contextmanager
+def _exclusive(lock_path: Path):
+    """One process at a time per result (the others wait, then read it); no lock without fcntl."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: two processes may both compute; the rename keeps the file whole
+        yield
+        return
+    with open(lock_path, "ab") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _store(path: Path, value) -> None:
+    """Write to a temporary file beside `path`, then rename: a reader sees all of it or nothing."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _cached(study):
+    """The study, its result kept under cache_dir() (when set) by the key of its arguments (a
+    `progress` callback excluded), library_version() and the numpy and scipy versions."""
+    signature = inspect.signature(study)
+
+    @functools.wraps(study)
+    def cached_study(*args, **kwargs):
+        folder = cache_dir()
+        if folder is None:
+            return study(*args, **kwargs)
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        h = hashlib.sha256()
+        try:
+            _feed(h, (study.__name__, {k: v for k, v in bound.arguments.items() if k != "progress"},
+                      library_version(), np.__version__, scipy.__version__))
+        except TypeError:
+            return study(*args, **kwargs)
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{study.__name__}-{h.hexdigest()[:40]}.pickle"
+        with _exclusive(path.with_suffix(".lock")):
+            try:
+                with open(path, "rb") as f:
+                    return pickle.load(f)
+            except Exception:  # absent or damaged: computed and written again
+                pass
+            result = study(*args, **kwargs)
+            _store(path, result)
+            return result
+
+    return cached_study
+
+
+@_cached
 def window_study(meas: gnss.GnssMeasurements, *, windows=(5, 10, 30), config: GnssFgoConfig | None = None,
                  lagged: bool = True, x0=None) -> dict:
     """Positions (N, 3) of the paper's window table: EKF, FGO window 1 with one iteration, window 1
@@ -37,6 +170,7 @@ def window_study(meas: gnss.GnssMeasurements, *, windows=(5, 10, 30), config: Gn
     return out
 
 
+@_cached
 def gain_split(meas: gnss.GnssMeasurements, *, config: GnssFgoConfig | None = None, x0=None,
                wls_result=None) -> dict:
     """Positions (N, 3) separating the two sources of FGO's gain over WLS:
@@ -124,6 +258,7 @@ def _stats_rows(estimator, loss, window, pos, meas, skips, first: int = 0) -> li
     return rows
 
 
+@_cached
 def decomposition_grid(meas, *, windows=(1, 5, 10, 30), losses=GRID_LOSSES, skip_s=(0.0, 20.0),
                        estimators=GRID_ESTIMATORS, base=None, gate_probability: float = 0.95,
                        iterations: int = 10, progress=None) -> list:
@@ -177,6 +312,7 @@ def decomposition_grid(meas, *, windows=(1, 5, 10, 30), losses=GRID_LOSSES, skip
     return rows
 
 
+@_cached
 def paper_rows(meas, *, skip_s=(0.0, 20.0)) -> list:
     """Wen & Hsu's (ICRA 2021, Table 1) configuration run by the library, labelled as such:
     the plain EKF (no gate, no kernel) and their FGO (pseudorange factors and Doppler-velocity
