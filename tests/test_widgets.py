@@ -91,14 +91,23 @@ def test_a_failing_plot_function_shows_its_error_inside_the_widget(tmp_path):
     assert "a must be positive" in state["outputs"][1]["evalue"]
 
 
-def test_notebook_08_executes_under_a_60_s_cell_timeout_without_waiting_it_out():
-    """Notebook 08 (it used to wait out the timeout after its widget cell about every other run).
+def test_notebook_08_widget_executes_under_a_60_s_cell_timeout_without_waiting_it_out():
+    """Notebook 08's widget (nbclient used to wait out the timeout after it about every other run).
 
-    No cell may come near the timeout: a cell that waits it out is the stall, not slow code
-    (the slowest cell of notebook 08 takes a few seconds, ten on a busy machine).
+    Its cells as they stand in the notebook: the first (imports, notebook_setup), each widget cell with
+    the plot function defined just before it and the plain call just after it (STYLE.md), which is
+    where the wait showed. No cell may come near the timeout: a cell that waits it out is the stall,
+    not slow code (a few seconds each, ten on a busy machine). The notebook's other cells are
+    executed and compared by nbval.
     """
     path = ROOT / "notebooks" / "08_gnss_positioning.ipynb"
     nb = nbformat.read(path, as_version=4)
+    code = [i for i, c in enumerate(nb.cells) if c.cell_type == "code"]
+    widget = [i for i in code if "interactive_plot(" in nb.cells[i].source]
+    assert widget, "notebook 08 has no interactive_plot cell any more: point this test at a notebook that has"
+    keep = sorted({code[0]} | {j for i in widget for j in (i - 1, i, i + 1) if j in code})
+    assert all("def " in nb.cells[i - 1].source for i in widget), "a widget cell without its plot function before it"
+    nb.cells = [nb.cells[i] for i in keep]
     timeout = 60
     started, durations = {}, {}
     client = _client(nb, path.parent, timeout=timeout,
@@ -106,8 +115,10 @@ def test_notebook_08_executes_under_a_60_s_cell_timeout_without_waiting_it_out()
                      on_cell_executed=lambda cell, cell_index, execute_reply: durations.__setitem__(
                          cell_index, time.monotonic() - started[cell_index]))
     client.execute()
+    assert len(durations) == len(keep)
     slowest = max(durations, key=durations.get)
     assert durations[slowest] < 0.8 * timeout, (
-        f"cell {slowest} took {durations[slowest]:.0f} s of the {timeout} s timeout:\n"
+        f"cell {keep[slowest]} took {durations[slowest]:.0f} s of the {timeout} s timeout:\n"
         f"{nb.cells[slowest].source[:200]}")
     assert all(o.get("output_type") != "error" for c in nb.cells for o in c.get("outputs", []))
+    assert len(_output_widget_states(client)) == len(widget)   # each widget's figure reached the front end
