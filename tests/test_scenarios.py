@@ -1,10 +1,9 @@
 """course_lib.scenarios: reproducibility, physical plausibility, consistency of truth and measurements.
 
-Build times are printed (run with -s to see them), not asserted: speed is measured in benchmarks/.
+Build times are not asserted: benchmarks/scenarios_build.py prints them (600 to 10,000 epochs).
 """
 from __future__ import annotations
 
-import time
 from dataclasses import fields
 
 import numpy as np
@@ -34,19 +33,6 @@ def test_same_seed_same_scenario_other_seed_other_scenario(canyon):
         np.testing.assert_array_equal(v, getattr(again.meas, name), err_msg=name)
     other = scenarios.urban_canyon(seed=7)
     assert not np.array_equal(canyon.trajectory.pos_enu_m, other.trajectory.pos_enu_m)
-
-
-def test_build_time_is_reported(capsys):
-    # figures for the maintainer (not a pass/fail criterion): 600 and 10,000 epochs
-    scenarios.urban_canyon(duration_s=60.0)  # warm-up (imports)
-    times = {}
-    for d in (600.0, 10_000.0):
-        t0 = time.perf_counter()
-        scenarios.urban_canyon(duration_s=d)
-        times[d] = time.perf_counter() - t0
-    with capsys.disabled():
-        print(f"\n[scenarios] urban_canyon build: 600 epochs {times[600.0]:.3f} s, "
-              f"10,000 epochs {times[10_000.0]:.3f} s")
 
 
 def test_a_longer_scenario_extends_a_shorter_one():
