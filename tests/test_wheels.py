@@ -3,11 +3,16 @@
 Asks the package registry with `pip download --only-binary=:all: --no-deps` (one pip run per Python
 and platform, four at a time; a failing run is retried package by package to name each missing
 wheel). Marked `registry`: skipped where the registry cannot be reached, failing under CI=true.
+The registry is asked only when the environment*.txt files or the Pythons and platforms differ from
+those of the last verified result, tests/wheels_verified.json (their SHA-256, committed with it;
+a successful check rewrites it: commit it with the pins), or when COURSE_CHECK_WHEELS=1.
 Also: course.py refuses an unsupported Python in one line, before it creates .venv.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib.util
+import json
 import os
 import re
 import subprocess
@@ -20,6 +25,7 @@ from packaging.markers import Marker
 from packaging.requirements import Requirement
 
 ROOT = Path(__file__).resolve().parent.parent
+VERIFIED = ROOT / "tests" / "wheels_verified.json"
 
 PLATFORMS = {
     # name: (pip --platform tags, marker environment)
@@ -90,12 +96,19 @@ def _registry_reachable() -> bool:
     return r.returncode == 0 and "pooch" in r.stdout
 
 
-@pytest.mark.registry
-def test_every_pin_has_a_wheel_for_every_supported_python_and_platform(tmp_path):
-    if not _registry_reachable():
-        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-            pytest.fail("CI=true but the package registry cannot be reached (pip index versions pooch failed)")
-        pytest.skip("the package registry cannot be reached (pip index versions pooch failed)")
+def wheel_matrix(root: Path = ROOT, platforms: dict = PLATFORMS) -> dict:
+    """What a wheel check verifies: the environment files of `root` (their SHA-256), the pins they
+    give, the supported Pythons and the platforms' tags. A verified result is this dict, saved."""
+    h = hashlib.sha256()
+    for path in sorted(root.glob("environment*.txt")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return {"environment_sha256": h.hexdigest(),
+            "pins": [str(r) for r in pinned_requirements(root / "environment-dev.txt")],
+            "pythons": [f"{p[0]}.{p[1]}" for p in _course().SUPPORTED_PYTHONS],
+            "platforms": {name: list(tags) for name, (tags, _) in platforms.items()}}
+
+
+def _missing_wheels(tmp_path) -> list[str]:
     reqs = pinned_requirements(ROOT / "environment-dev.txt")
     assert {r.name.lower() for r in reqs} >= {"numpy", "scipy", "jupyterlab", "pooch", "pytest"}
     jobs = []
@@ -105,8 +118,47 @@ def test_every_pin_has_a_wheel_for_every_supported_python_and_platform(tmp_path)
             jobs.append((python, platform, applicable, tmp_path / f"{python[0]}{python[1]}-{platform.replace(' ', '_')}"))
     with ThreadPoolExecutor(max_workers=4) as pool:
         results = list(pool.map(lambda j: (j[0], j[1], _missing_for(*j)), jobs))
-    missing = [f"{pkg} has no wheel for Python {py[0]}.{py[1]} on {plat}" for py, plat, pkgs in results for pkg in pkgs]
+    return [f"{pkg} has no wheel for Python {py[0]}.{py[1]} on {plat}" for py, plat, pkgs in results for pkg in pkgs]
+
+
+@pytest.mark.registry
+def test_every_pin_has_a_wheel_for_every_supported_python_and_platform(tmp_path):
+    matrix = wheel_matrix()
+    record = json.loads(VERIFIED.read_text()) if VERIFIED.exists() else {}
+    asked = os.environ.get("COURSE_CHECK_WHEELS", "").lower() in ("1", "true", "yes")
+    if not asked and {k: record.get(k) for k in matrix} == matrix:
+        # these very files were verified: the record says no wheel was missing for any of their pins
+        assert record.get("missing") == [] and record.get("verified_utc"), record
+        return
+    if not _registry_reachable():
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail("CI=true but the package registry cannot be reached (pip index versions pooch failed)")
+        pytest.skip("the package registry cannot be reached (pip index versions pooch failed)")
+    missing = _missing_wheels(tmp_path)
     assert not missing, "\n".join(missing)
+    import datetime
+
+    VERIFIED.write_text(json.dumps({**matrix, "missing": missing,
+                                    "verified_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d")},
+                                   indent=1) + "\n")
+
+
+def test_the_registry_is_asked_again_when_an_environment_file_or_platform_changes(tmp_path):
+    """The verified record matches only the very files and platforms it was made for: an edited
+    environment file (even a comment) or another platform gives another matrix."""
+    base = wheel_matrix()
+    for path in ROOT.glob("environment*.txt"):
+        (tmp_path / path.name).write_bytes(path.read_bytes())
+    assert wheel_matrix(tmp_path) == base
+    with open(tmp_path / "environment-dev.txt", "a") as f:
+        f.write("# a comment\n")
+    assert wheel_matrix(tmp_path)["environment_sha256"] != base["environment_sha256"]
+    (tmp_path / "environment-dev.txt").write_bytes((ROOT / "environment-dev.txt").read_bytes())
+    (tmp_path / "environment.txt").write_text((ROOT / "environment.txt").read_text().replace("numpy==", "numpy==9"))
+    changed = wheel_matrix(tmp_path)
+    assert changed["environment_sha256"] != base["environment_sha256"] and changed["pins"] != base["pins"]
+    other = wheel_matrix(platforms={**PLATFORMS, "Linux arm64": (("manylinux_2_28_aarch64",), {})})
+    assert other["platforms"] != base["platforms"]
 
 
 def test_pins_are_exact_and_split_between_students_and_maintainers():
