@@ -10,7 +10,9 @@
     python3 course.py grade ...   instructors: grade an assignment with nbgrader (README, "For instructors");
                                   `grade lab` opens the instructor's JupyterLab (formgrader)
 
-Extra arguments after `test` go to pytest (e.g. `python3 course.py test tests/test_optim.py -x`).
+Extra arguments after `test` go to pytest (e.g. `python3 course.py test tests/test_optim.py -x`); the
+tests run on two cores (`-n 0` runs them in one process). COURSE_CHECK_WHEELS=1 makes the wheel check
+ask the package registry even where the pins are those it last verified.
 """
 from __future__ import annotations
 
@@ -126,6 +128,12 @@ def lab(args: list[str]) -> int:
         return subprocess.call(cmd, cwd=ROOT, env=env)
 
 
+# Two workers (the machines CI runs on have two cores). conftest.py groups the tests: each notebook's
+# cells and each file's tests in one worker, in order; the browser tests together in one worker;
+# the longest groups first (hence no reordering by group size). `-n 0` after `test` runs serially.
+PARALLEL = ("-n", "2", "--dist", "loadgroup", "--no-loadscope-reorder")
+
+
 def test(args: list[str]) -> int:
     install_browser = "--install-browser" in args
     args = [a for a in args if a != "--install-browser"]
@@ -141,7 +149,7 @@ def test(args: list[str]) -> int:
                              cwd=ROOT, env=env)
         if rc != 0 and env.get("CI"):
             return rc
-    return subprocess.call([str(py), "-m", "pytest", *args], cwd=ROOT, env=env)
+    return subprocess.call([str(py), "-m", "pytest", *PARALLEL, *args], cwd=ROOT, env=env)
 
 
 def data(args: list[str]) -> int:
