@@ -29,8 +29,9 @@ ROOT = Path(__file__).resolve().parent
 CACHE_ENV = "COURSE_CACHE_DIR"
 BROWSER_GROUP = "browser"
 # Work groups handed out first (the rest in collection order), longest first as measured on 2 cores:
-# the browser tests (one worker for all), then the notebooks whose studies the others read back.
-FIRST = (BROWSER_GROUP, "notebooks/14_real_urban_canyon.ipynb", "notebooks/13_ekf_vs_fgo.ipynb")
+# the browser tests (one worker for all), then the notebooks whose studies the others read back (in
+# the order the browser reaches them).
+FIRST = (BROWSER_GROUP, "notebooks/13_ekf_vs_fgo.ipynb", "notebooks/14_real_urban_canyon.ipynb")
 _own_cache = pytest.StashKey[str]()
 
 

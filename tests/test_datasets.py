@@ -258,15 +258,20 @@ def test_tst_wls_table_figure(tst):
 
 @pytest.fixture(scope="module")
 def tst_figures(tst):
-    """The figures of benchmarks/urban_canyon.py, with course_lib defaults."""
-    from course_lib import fgo, kalman
+    """The figures of benchmarks/urban_canyon.py, with course_lib defaults: WLS, the default EKF and
+    batch FGO with Huber; the windows are notebook 14's own decomposition grid (the same call,
+    studies.decomposition_grid(meas), read from the run's cache of the studies when the notebook
+    computed it first)."""
+    from course_lib import fgo, kalman, studies
 
     err = lambda p: gnss.error_stats(gnss.horizontal_errors_m(p, tst.truth_pos_ecef_m))
     cfg = fgo.GnssFgoConfig(loss="huber", use_doppler=True)
     out = {"WLS": err(gnss.wls(tst).pos_ecef_m), "EKF": err(kalman.gnss_ekf(tst).x[:, 0:3]),
            "FGO": err(fgo.solve_gnss(tst, cfg).x[:, 0:3])}
-    out["windows"] = [err(fgo.sliding_window(tst, w, cfg).x[:, 0:3])["mean_m"] for w in (1, 5, 10, 30)]
-    out["windows"].append(out["FGO"]["mean_m"])
+    assert studies.grid_model("huber") == cfg.replace(loss_k=studies.GRID_K["huber"])  # the grid's Huber column
+    huber = {(r["estimator"], r["window"]): r["mean_m"] for r in studies.decomposition_grid(tst)
+             if r["loss"] == "huber" and r["skip_s"] == 0.0}
+    out["windows"] = [huber[("sliding-window FGO", w)] for w in (1, 5, 10, 30)] + [huber[("batch FGO", None)]]
     return out
 
 
@@ -285,8 +290,10 @@ def test_tst_table_targets(tst_figures):
 @pytest.mark.data
 def test_tst_window_table_monotone(tst_figures):
     """Causal sliding-window FGO of 1, 5, 10, 30 epochs, then the batch: each no worse than the
-    previous by more than 0.3 m (measured 6.68, 6.35, 6.33, 6.41, 5.94 m)."""
+    previous by more than 0.3 m (measured 6.68, 6.35, 6.33, 6.41, 5.94 m); the batch of the grid is
+    the batch FGO of the table."""
     w = tst_figures["windows"]
+    assert w[-1] == pytest.approx(tst_figures["FGO"]["mean_m"], abs=1e-3)
     assert all(b <= a + 0.3 for a, b in zip(w, w[1:])), w
     assert w[-1] < w[0]
 
