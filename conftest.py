@@ -28,7 +28,7 @@ NEEDS_DATA = {"09_kalman_filter.ipynb": ("real", "graphgnsslib", "gps_solution_T
 ROOT = Path(__file__).resolve().parent
 CACHE_ENV = "COURSE_CACHE_DIR"
 BROWSER_GROUP = "browser"
-# Work groups handed out first (the rest in collection order), longest first as measured on 2 cores:
+# Work groups handed out first (the rest in collection order), the longest chain first:
 # the browser tests (one worker for all), then the notebooks whose studies the others read back (in
 # the order the browser reaches them).
 FIRST = (BROWSER_GROUP, "notebooks/13_ekf_vs_fgo.ipynb", "notebooks/14_real_urban_canyon.ipynb")
