@@ -57,7 +57,9 @@ ALLOWED = {
            "BDT = GPST - 14 s",                         # the BeiDou time offset
            "a 95 % chi-square gate",                    # the gate's probability
            "from 20 s on"],                             # the start-up stretch reported apart
-    "README": ["run 30 s", "a pixel within 0.01 px"],  # a grading time limit; the stated tolerance                             # a grading time limit
+    "README": ["run 30 s", "a pixel within 0.01 px",   # a grading time limit; the stated tolerance
+               "50 %",                                    # the partial-credit policy's default shares
+               "470 s of 100 Hz IMU"],                    # what the KITTI files hold (their length and rate)
 }
 
 
