@@ -19,7 +19,10 @@ from pathlib import Path
 
 from .lab import ROOT, _die_with_parent, _free_port
 
-COPIED = ("notebooks", "exercises", "solutions", "tools", "course.py", "nbgrader_config.py", "environment-hub.txt")
+# what an instructor's course folder holds (the student edition is built from it: the library, the
+# environment files and the README included)
+COPIED = ("notebooks", "exercises", "solutions", "tools", "course_lib", "course.py", "nbgrader_config.py",
+          "environment.txt", "environment-dev.txt", "environment-hub.txt", "pyproject.toml", "README.md")
 
 
 def _processes_under(folder: Path) -> list[tuple[int, str]]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
+import html
 import json
 import os
 import re
@@ -117,12 +118,11 @@ def _api(context, page, username: str, method: str, path: str, body=None):
 
 
 def _feedback_marks(text: str) -> dict[str, float]:
-    """Marks per part as the feedback page shows them (its table of contents: 'Test cell (Score: 10.0 / 10.0)'),
-    named as the CSV names them (grade id q1_2 -> Q1(2))."""
-    marks = {}
-    for gid, score in re.findall(r'href="#(q\d+_\d+)"[^>]*>[^<]*</a>\s*\(Score:\s*([\d.]+)\s*/', text):
-        marks[re.sub(r"q(\d+)_(\d+)", r"Q\1(\2)", gid)] = float(score)
-    return marks
+    """Marks per part as the feedback page shows them (tools/grading_feedback.py's table: a row
+    '<tr><td>Q1(1)</td><td>5 / 10</td>...'), named as the CSV names them; parts awaiting hand marking
+    have no figure and are left out."""
+    return {html.unescape(label): float(mark)
+            for label, mark in re.findall(r"<tr><td>([^<]+)</td><td>([\d.]+) / [\d.]+", text)}
 
 
 # --- the class, end to end ----------------------------------------------------------------------
@@ -168,7 +168,7 @@ def test_a_class_on_the_hub(course_hub, chromium_browser, artifacts):
         course_hub.run("grade", "export", A, str(csv_path))
         course_hub.run("hub", "feedback", A)
         t_graded = time.monotonic()
-        with open(csv_path, newline="") as fh:
+        with open(csv_path, newline="", encoding="utf-8-sig") as fh:   # the CSV starts with a BOM (for Excel)
             rows = {r["student_id"]: r for r in csv.DictReader(fh)}
         assert set(rows) == {*STUDENTS, ABSENT}, sorted(rows)
         assert rows[ABSENT]["status"] == "no submission in the exchange", rows[ABSENT]
